@@ -1,0 +1,171 @@
+// One pass per token row: max, exp into an L1-resident scratch row, log-sum-exp, the PPO terms,
+// and, when a gradient is wanted, dloss/dlogits = dL/dlogp * (onehot - softmax) / T written
+// straight out. One exp per logit; logits are read once and the gradient written once.
+#include "cpp/rl/ppo_loss.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <vector>
+
+#include "cpp/common/parallel.h"
+#include "cpp/common/simd.h"
+
+namespace hiroc::rl {
+namespace {
+
+constexpr int64_t kRowsPerChunk = 128;
+
+struct RowSoftmax {
+  float max;     // max of logits / T
+  float sum;     // sum of exp(s - max)
+  float sum_ex;  // sum of exp(s - max) * (s - max), for the entropy
+};
+
+// e[v] = exp(logits[v] / T - max).
+HIROC_MULTIVERSION
+RowSoftmax SoftmaxRow(const float* __restrict logits, int64_t vocab, float inv_t,
+                      float* __restrict e) {
+  float m = -std::numeric_limits<float>::infinity();
+#pragma omp simd reduction(max : m)
+  for (int64_t v = 0; v < vocab; ++v) m = std::max(m, logits[v] * inv_t);
+  float sum = 0.f, sum_ex = 0.f;
+#pragma omp simd reduction(+ : sum, sum_ex)
+  for (int64_t v = 0; v < vocab; ++v) {
+    const float x = logits[v] * inv_t - m;
+    const float ex = ExpNonPositive(x);
+    e[v] = ex;
+    sum += ex;
+    sum_ex += ex * x;
+  }
+  return {m, sum, sum_ex};
+}
+
+// g[v] = -scale * e[v] / sum, then g[token] += scale.
+HIROC_MULTIVERSION
+void GradRow(const float* __restrict e, int64_t vocab, float inv_sum, float scale, int64_t token,
+             float* __restrict g) {
+  const float k = -scale * inv_sum;
+#pragma omp simd
+  for (int64_t v = 0; v < vocab; ++v) g[v] = k * e[v];
+  g[token] += scale;
+}
+
+struct Partial {
+  double loss = 0, clip_high = 0, clip_low = 0, dual = 0, kl = 0, entropy = 0;
+  int64_t bad_token = -1, bad_logits = -1;
+};
+
+}  // namespace
+
+PpoClipResult PpoClipLoss(const float* logits, const int64_t* tokens, const float* old_logp,
+                          const float* advantages, bool adv_per_token, const float* mask,
+                          int64_t batch, int64_t time, int64_t vocab, const PpoClipConfig& config,
+                          float* grad_logits) {
+  const int64_t rows = batch * time;
+  // aggregation denominators from the mask
+  std::vector<double> seq_tokens(batch, 0.0);
+  double num_tokens = 0.0;
+  int64_t num_seqs = 0;
+  for (int64_t b = 0; b < batch; ++b) {
+    for (int64_t t = 0; t < time; ++t) seq_tokens[b] += mask[b * time + t];
+    num_tokens += seq_tokens[b];
+    num_seqs += seq_tokens[b] > 0;
+  }
+  auto row_weight = [&](int64_t b, double m) -> double {
+    switch (config.agg) {
+      case LossAgg::kTokenMean:
+        return m / num_tokens;
+      case LossAgg::kSeqMeanTokenSum:
+        return m / static_cast<double>(num_seqs);
+      case LossAgg::kSeqMeanTokenMean:
+        return m / (seq_tokens[b] * static_cast<double>(num_seqs));
+    }
+    return 0.0;
+  };
+
+  const double inv_t = 1.0 / config.temperature;
+  const float inv_t_f = static_cast<float>(inv_t);
+  const double lo = 1.0 - config.clip_low, hi = 1.0 + config.clip_high;
+  const bool dual = config.dual_clip > 1.0f;
+  std::vector<Partial> parts(NumChunks(rows, kRowsPerChunk));
+
+  ParallelFor(rows, kRowsPerChunk, [&](int64_t chunk, int64_t r0, int64_t r1) {
+    Partial& p = parts[chunk];
+    std::vector<float> e(vocab);
+    for (int64_t r = r0; r < r1; ++r) {
+      float* g = grad_logits ? grad_logits + r * vocab : nullptr;
+      const int64_t tok = tokens[r];
+      const double m = mask[r];
+      if (tok < 0 || tok >= vocab || m == 0.0) {
+        if (m != 0.0 && p.bad_token < 0) p.bad_token = r;
+        if (g) std::memset(g, 0, sizeof(float) * vocab);
+        continue;
+      }
+      const float* z = logits + r * vocab;
+      const RowSoftmax s = SoftmaxRow(z, vocab, inv_t_f, e.data());
+      if (!std::isfinite(s.sum) || !std::isfinite(s.sum_ex) || !std::isfinite(s.max)) {
+        if (p.bad_logits < 0) p.bad_logits = r;
+        if (g) std::memset(g, 0, sizeof(float) * vocab);
+        continue;
+      }
+      const double log_sum = std::log(static_cast<double>(s.sum));
+      // in float64: with large logits a float32 difference would lose the token's log-prob
+      const double logp =
+          static_cast<double>(z[tok]) * inv_t - static_cast<double>(s.max) - log_sum;
+      const double entropy = log_sum - static_cast<double>(s.sum_ex) / s.sum;
+      const double adv = adv_per_token ? advantages[r] : advantages[r / time];
+      const double log_ratio = logp - old_logp[r];
+      const double ratio = std::exp(std::clamp(log_ratio, -20.0, 20.0));
+
+      double pg = std::max(-adv * ratio, -adv * std::clamp(ratio, lo, hi));
+      const bool clip_high = adv > 0 && ratio > hi;
+      const bool clip_low = adv < 0 && ratio < lo;
+      const bool dual_active = dual && adv < 0 && ratio > config.dual_clip;
+      if (dual && adv < 0) pg = std::min(pg, -adv * config.dual_clip);
+      const bool passes = !clip_high && !clip_low && !dual_active && std::abs(log_ratio) <= 20.0;
+
+      const double w = row_weight(r / time, m);
+      p.loss += w * pg;
+      p.clip_high += m * clip_high;
+      p.clip_low += m * clip_low;
+      p.dual += m * dual_active;
+      p.kl += m * (old_logp[r] - logp);
+      p.entropy += m * entropy;
+      if (g) {
+        const double scale = passes ? w * (-adv * ratio) * inv_t : 0.0;
+        if (scale == 0.0) {
+          std::memset(g, 0, sizeof(float) * vocab);
+        } else {
+          GradRow(e.data(), vocab, 1.0f / s.sum, static_cast<float>(scale), tok, g);
+        }
+      }
+    }
+  });
+
+  PpoClipResult out;
+  Partial total;
+  for (const Partial& p : parts) {  // fixed order: deterministic for any thread count
+    total.loss += p.loss;
+    total.clip_high += p.clip_high;
+    total.clip_low += p.clip_low;
+    total.dual += p.dual;
+    total.kl += p.kl;
+    total.entropy += p.entropy;
+    if (out.bad_token < 0) out.bad_token = p.bad_token;
+    if (out.bad_logits < 0) out.bad_logits = p.bad_logits;
+  }
+  out.num_tokens = num_tokens;
+  if (num_tokens > 0) {
+    out.loss = total.loss;
+    out.clip_frac_high = total.clip_high / num_tokens;
+    out.clip_frac_low = total.clip_low / num_tokens;
+    out.dual_clip_frac = total.dual / num_tokens;
+    out.approx_kl = total.kl / num_tokens;
+    out.entropy = total.entropy / num_tokens;
+  }
+  return out;
+}
+
+}  // namespace hiroc::rl

@@ -1,0 +1,9 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+foreach(name parallel_test action_tokenizer_test advantages_test ppo_loss_test)
+  add_executable(${name} ${name}.cc)
+  target_link_libraries(${name} PRIVATE hiroc_tokenize hiroc_rl GTest::gtest_main)
+  hiroc_target_options(${name})
+  gtest_discover_tests(${name})
+endforeach()

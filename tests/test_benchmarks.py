@@ -1,0 +1,21 @@
+"""The benchmark scripts run (at smoke sizes) and print their table; no timing is asserted."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_kernel_benchmark_quick_runs():
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "kernels.py"), "--quick"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "hiroc fused C++ fwd+bwd" in res.stdout
+    assert "tokenizer" in res.stdout and "memcpy" in res.stdout
