@@ -28,8 +28,9 @@ if(HIROC_BUILD_PYTHON)
   pybind11_add_module(_core MODULE WITH_SOABI
     bindings/module.cc
     bindings/tokenize.cc
-    bindings/rl.cc)
-  target_link_libraries(_core PRIVATE hiroc_tokenize hiroc_rl)
+    bindings/rl.cc
+    bindings/tasks.cc)
+  target_link_libraries(_core PRIVATE hiroc_tokenize hiroc_rl hiroc_tasks)
   hiroc_target_options(_core)
   install(TARGETS _core DESTINATION hiroc)
 endif()

@@ -9,6 +9,7 @@ namespace py = pybind11;
 namespace hiroc {
 void InitTokenize(py::module_& m);
 void InitRl(py::module_& m);
+void InitTasks(py::module_& m);
 }  // namespace hiroc
 
 PYBIND11_MODULE(_core, m) {
@@ -17,4 +18,5 @@ PYBIND11_MODULE(_core, m) {
   m.def("set_num_threads", &hiroc::SetNumThreads, py::arg("n"));
   hiroc::InitTokenize(m);
   hiroc::InitRl(m);
+  hiroc::InitTasks(m);
 }

@@ -11,3 +11,7 @@ hiroc_target_options(hiroc_tokenize)
 add_library(hiroc_rl STATIC rl/advantages.cc rl/ppo_loss.cc)
 target_link_libraries(hiroc_rl PUBLIC hiroc_common)
 hiroc_target_options(hiroc_rl)
+
+add_library(hiroc_tasks STATIC tasks/bddl.cc tasks/task_spec.cc)
+target_link_libraries(hiroc_tasks PUBLIC hiroc_common)
+hiroc_target_options(hiroc_tasks)

@@ -32,6 +32,22 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_tasks(args: argparse.Namespace) -> int:
+    """List the LIBERO tasks: suite, id, episode limit, instruction and subgoal plan."""
+    from hiroc.tasks import list_tasks
+
+    specs = list_tasks(args.suite)
+    if args.json:
+        print(json.dumps([t.to_dict() for t in specs], indent=2))
+        return 0
+    for t in specs:
+        print(f"{t.suite:<8} {t.task_id:>2}  max {t.max_steps:>3}  {t.language}")
+        if args.subgoals:
+            for i, s in enumerate(t.subgoals):
+                print(f"{'':<17}{i + 1}. {s}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     import hiroc
 
@@ -51,6 +67,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--json", action="store_true", help="print as JSON")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser(
+        "tasks",
+        help="list the 40 LIBERO tasks and their subgoal plans",
+        description=_cmd_tasks.__doc__,
+    )
+    p.add_argument("--suite", help="spatial, object, goal or long (default: all four)")
+    p.add_argument("--subgoals", action="store_true", help="also print each task's subgoal plan")
+    p.add_argument("--json", action="store_true", help="print every field as JSON")
+    p.set_defaults(func=_cmd_tasks)
     return parser
 
 
