@@ -65,8 +65,8 @@ void InitRl(py::module_& m) {
   m.def(
       "ppo_clip_loss",
       [](CArray<float> logits, CArray<int64_t> tokens, CArray<float> old_logp,
-         CArray<float> advantages, CArray<float> mask, float temperature, float clip_low,
-         float clip_high, float dual_clip, const std::string& agg,
+         CArray<float> advantages, CArray<float> mask, double temperature, double clip_low,
+         double clip_high, double dual_clip, const std::string& agg,
          std::optional<CArray<float>> grad) {
         if (logits.ndim() != 3) throw py::value_error("logits must be (B, T, V)");
         const int64_t b = logits.shape(0), t = logits.shape(1), v = logits.shape(2);

@@ -40,12 +40,12 @@ def reference(
             seq = seq / m.sum(-1)[keep]
         loss = seq.mean()
     with torch.no_grad():
-        n = max(float(m.sum()), 1.0)
-        ent = -(logp_all.exp() * logp_all).sum(-1)
+        n = float(m.sum()) if float(m.sum()) > 0 else 1.0
+        ent = torch.special.entr(logp_all.exp()).sum(-1)
         metrics = {
             "clip_frac_high": float((((a > 0) & (ratio > 1 + clip_high)) * m).sum() / n),
             "clip_frac_low": float((((a < 0) & (ratio < 1 - clip_low)) * m).sum() / n),
-            "approx_kl": float(((old_logp - logp) * m).sum() / n),
+            "approx_kl": float((torch.where(m > 0, old_logp - logp, 0.0) * m).sum() / n),
             "entropy": float((ent * m).sum() / n),
             "num_tokens": float(m.sum()),
         }
@@ -188,8 +188,9 @@ def test_forward_without_grad_and_determinism():
 def test_bad_input_is_named():
     logits, tokens, old, adv, mask = make_inputs(2, 3, v=8, seed=7)
     bad = tokens.clone()
-    bad[1, 2] = 8
-    with pytest.raises(ValueError, match=r"token 8 at index \(1, 2\) is outside \[0, 8\)"):
+    bad[0, 2] = 8
+    mask[0, 2] = True
+    with pytest.raises(ValueError, match=r"token 8 at index \(0, 2\) is outside \[0, 8\)"):
         ppo_clip_loss(logits, bad, old, adv, mask)
     with pytest.raises(ValueError, match=r"advantages must have shape \(2,\) or \(2, 3\)"):
         ppo_clip_loss(logits, tokens, old, adv[:1], mask)
@@ -213,3 +214,44 @@ def test_bad_input_is_named():
         ppo_clip_loss(logits.double(), tokens, old, adv, mask, backend="fused")
     with pytest.raises(ValueError, match="tokens must be an integer tensor"):
         ppo_clip_loss(logits, tokens.float(), old, adv, mask)
+
+
+def test_masked_out_vocab_entries():
+    """-inf or float32-min logits (a masked vocabulary) get probability 0, in both backends."""
+    logits, tokens, old, adv, mask = make_inputs(3, 5, v=37, seed=8)
+    tokens = tokens % 20
+    for fill in (float("-inf"), torch.finfo(torch.float32).min):
+        x = logits.clone()
+        x[..., 20:] = fill
+        ref, ref_m = reference(logits[..., :20].double(), tokens, old.double(), adv.double(), mask)
+        for backend in ("fused", "torch"):
+            for temperature in (1.0, 0.5):
+                loss, m = ppo_clip_loss(
+                    x, tokens, old, adv, mask, backend=backend, temperature=temperature
+                )
+                assert torch.isfinite(loss) and np.isfinite(m["entropy"])
+            loss, m = ppo_clip_loss(x, tokens, old, adv, mask, backend=backend)
+            assert loss.item() == pytest.approx(ref.item(), rel=1e-5, abs=1e-7)
+            assert m["entropy"] == pytest.approx(ref_m["entropy"], rel=1e-5)
+
+
+def test_padding_token_ids_are_ignored_where_masked():
+    logits, tokens, old, adv, mask = make_inputs(2, 6, v=16, seed=9)
+    mask[0, 4:] = False
+    padded = tokens.clone()
+    padded[0, 4:] = -100
+    for backend in ("fused", "torch"):
+        a, _ = ppo_clip_loss(logits, padded, old, adv, mask, backend=backend)
+        b, _ = ppo_clip_loss(logits, tokens, old, adv, mask, backend=backend)
+        assert a.item() == pytest.approx(b.item(), rel=1e-6)
+
+
+def test_fractional_mask_weights_below_one():
+    logits, tokens, old, adv, _ = make_inputs(3, 4, v=8, seed=10)
+    mask = torch.zeros(3, 4)
+    mask[1, 2], mask[2, 3] = 0.25, 0.5
+    _, fused = ppo_clip_loss(logits, tokens, old, adv, mask, backend="fused")
+    _, plain = ppo_clip_loss(logits, tokens, old, adv, mask, backend="torch")
+    _, ref = reference(logits.double(), tokens, old.double(), adv.double(), mask.double())
+    for k in ("entropy", "approx_kl", "num_tokens"):
+        assert fused[k] == pytest.approx(plain[k], rel=1e-5) == pytest.approx(ref[k], rel=1e-5)

@@ -227,3 +227,40 @@ def test_bad_tokens_raise_value_error_with_index(rng):
         tok.decode(t)
     with pytest.raises(ValueError, match="must be int64, got int32"):
         tok.decode(t.astype(np.int32))
+
+
+def test_lists_and_foreign_dtypes(rng):
+    tok = ActionTokenizer.from_actions(libero_like(rng, 50))
+    x = [[0.1, -0.2, 0.0, 0.05, 0.0, 0.3, 1.0]]
+    np.testing.assert_array_equal(tok.encode(x), tok.encode(np.asarray(x, np.float32)))
+    with pytest.raises(ValueError, match="tokens must be int64, got float64"):
+        tok.decode([[1.9] * 7])
+    with pytest.raises(ValueError, match="out must be a NumPy array or a CPU tensor"):
+        tok.encode(np.zeros((1, 7), np.float32), out=[[0] * 7])
+    with pytest.raises(ValueError, match="actions must be float32, got torch.bfloat16"):
+        tok.encode(torch.zeros(2, 7, dtype=torch.bfloat16))
+
+
+@pytest.mark.filterwarnings("ignore:.*fork.*:DeprecationWarning")
+def test_pool_works_in_a_forked_child(rng):
+    """DataLoader workers fork: the child must rebuild the thread pool, not wait on dead threads."""
+    import os
+    import select
+
+    tok = ActionTokenizer.from_actions(libero_like(rng, 100))
+    x = libero_like(rng, 200_000)
+    expected = tok.encode(x)  # starts the pool in the parent
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child: encode with the (rebuilt) pool and report
+        ok = np.array_equal(tok.encode(x), expected)
+        os.write(w, b"1" if ok else b"0")
+        os._exit(0)
+    os.close(w)
+    ready, _, _ = select.select([r], [], [], 60)
+    result = os.read(r, 1) if ready else b""
+    os.close(r)
+    if not ready:
+        os.kill(pid, 9)
+    os.waitpid(pid, 0)
+    assert result == b"1", "the forked child hung or gave different tokens"

@@ -2,6 +2,8 @@
 // atomic counter; one job at a time, contended calls run inline.
 #include "cpp/common/parallel.h"
 
+#include <pthread.h>
+
 #include <algorithm>
 #include <atomic>
 #include <condition_variable>
@@ -9,27 +11,27 @@
 #include <exception>
 #include <memory>
 #include <mutex>
+#include <new>
 #include <thread>
 #include <vector>
 
 namespace hiroc {
 namespace {
 
-thread_local bool tls_in_worker = false;
+// set on pool workers and on a caller while it drains its own job: nested calls run inline
+thread_local bool tls_in_pool = false;
 
 class ThreadPool {
  public:
   explicit ThreadPool(int num_threads) {
-    for (int i = 1; i < num_threads; ++i) workers_.emplace_back([this] { WorkerLoop(); });
-  }
-  ~ThreadPool() {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      stop_ = true;
+    try {
+      for (int i = 1; i < num_threads; ++i) workers_.emplace_back([this] { WorkerLoop(); });
+    } catch (...) {  // could not start a thread: stop the ones that did start
+      Stop();
+      throw;
     }
-    wake_.notify_all();
-    for (auto& w : workers_) w.join();
   }
+  ~ThreadPool() { Stop(); }
   int num_threads() const { return static_cast<int>(workers_.size()) + 1; }
 
   // Returns false, doing nothing, if another job holds the pool.
@@ -46,7 +48,9 @@ class ThreadPool {
       ++generation_;
     }
     wake_.notify_all();
+    tls_in_pool = true;
     Drain(chunk_fn);
+    tls_in_pool = false;
     std::unique_lock<std::mutex> lock(mu_);
     done_.wait(lock, [this] { return pending_ == 0; });
     job_ = nullptr;
@@ -55,6 +59,15 @@ class ThreadPool {
   }
 
  private:
+  void Stop() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      stop_ = true;
+    }
+    wake_.notify_all();
+    for (auto& w : workers_) w.join();
+  }
+
   void Drain(const std::function<void(int64_t)>& fn) {
     for (int64_t c = next_.fetch_add(1); c < num_chunks_; c = next_.fetch_add(1)) {
       try {
@@ -67,7 +80,7 @@ class ThreadPool {
   }
 
   void WorkerLoop() {
-    tls_in_worker = true;
+    tls_in_pool = true;
     uint64_t seen = 0;
     for (;;) {
       const std::function<void(int64_t)>* job;
@@ -104,13 +117,24 @@ int DefaultThreads() {
     const int n = std::atoi(env);
     if (n >= 1) return n;
   }
-  return std::max(1u, std::thread::hardware_concurrency());
+  return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 }
+
+constexpr int kMaxThreads = 1024;
 
 std::mutex g_pool_mu;
 std::shared_ptr<ThreadPool> g_pool;
 
+// A forked child (DataLoader workers, multiprocessing) inherits the pool but not its threads:
+// forget it there, without running its destructor, and build a fresh one on first use.
+void ForgetPoolInChild() {
+  new (&g_pool_mu) std::mutex();
+  new (&g_pool) std::shared_ptr<ThreadPool>();
+}
+
 std::shared_ptr<ThreadPool> Pool() {
+  static const bool registered = pthread_atfork(nullptr, nullptr, ForgetPoolInChild) == 0;
+  (void)registered;
   std::lock_guard<std::mutex> lock(g_pool_mu);
   if (!g_pool) g_pool = std::make_shared<ThreadPool>(DefaultThreads());
   return g_pool;
@@ -121,7 +145,8 @@ std::shared_ptr<ThreadPool> Pool() {
 int GetNumThreads() { return Pool()->num_threads(); }
 
 void SetNumThreads(int n) {
-  auto pool = std::make_shared<ThreadPool>(std::max(1, n));
+  Pool();  // registers the fork handler
+  auto pool = std::make_shared<ThreadPool>(std::clamp(n, 1, kMaxThreads));
   std::lock_guard<std::mutex> lock(g_pool_mu);
   g_pool = std::move(pool);
 }
@@ -132,7 +157,7 @@ void ParallelFor(int64_t n, int64_t grain,
   const int64_t chunks = NumChunks(n, grain);
   auto run_chunk = [&](int64_t c) { fn(c, c * grain, std::min(n, (c + 1) * grain)); };
   if (chunks == 0) return;
-  if (chunks > 1 && !tls_in_worker) {
+  if (chunks > 1 && !tls_in_pool) {
     auto pool = Pool();
     if (pool->num_threads() > 1 && pool->TryRun(chunks, run_chunk)) return;
   }

@@ -10,7 +10,7 @@ namespace hiroc {
 
 // Threads used by ParallelFor, the caller included. Defaults to HIROC_NUM_THREADS or the core count.
 int GetNumThreads();
-// n >= 1; rebuilds the shared pool. Safe to call between kernel calls.
+// Clamped to [1, 1024]; rebuilds the shared pool. Safe to call between kernel calls.
 void SetNumThreads(int n);
 
 inline int64_t NumChunks(int64_t n, int64_t grain) { return n <= 0 ? 0 : (n + grain - 1) / grain; }

@@ -12,14 +12,15 @@
 
 namespace hiroc {
 
-// exp(x) for x <= 0 (softmax after max subtraction), relative error ~2e-7 over [-87, 0]; below -87
-// it returns ~1e-38 rather than 0. Branch-free so loops over it vectorize.
+// exp(x) for x <= 0 (softmax after max subtraction), relative error ~2e-7 over [-87, 0]; 0 below
+// -87 (and for -inf). Branch-free so loops over it vectorize.
 __attribute__((always_inline)) inline float ExpNonPositive(float x) {
   constexpr float kLog2e = 1.44269504088896341f;
   constexpr float kLn2Hi = 0.693359375f;
   constexpr float kLn2Lo = -2.12194440e-4f;
   constexpr float kRound = 12582912.0f;  // 1.5 * 2^23: adding it rounds to an integer
-  x = x > -87.0f ? x : -87.0f;
+  const bool underflow = !(x > -87.0f);
+  x = underflow ? -87.0f : x;
   const float n = (x * kLog2e + kRound) - kRound;
   const float r = (x - n * kLn2Hi) - n * kLn2Lo;  // Cody-Waite reduction, |r| <= ln2/2
   // Cephes expf polynomial for e^r on [-ln2/2, ln2/2].
@@ -31,7 +32,7 @@ __attribute__((always_inline)) inline float ExpNonPositive(float x) {
   p = p * r + 5.0000001201e-1f;
   p = p * r * r + r + 1.0f;
   const int32_t bits = (static_cast<int32_t>(n) + 127) << 23;
-  return p * __builtin_bit_cast(float, bits);
+  return underflow ? 0.0f : p * __builtin_bit_cast(float, bits);
 }
 
 }  // namespace hiroc

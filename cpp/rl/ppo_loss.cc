@@ -21,15 +21,20 @@ struct RowSoftmax {
   float max;     // max of logits / T
   float sum;     // sum of exp(s - max)
   float sum_ex;  // sum of exp(s - max) * (s - max), for the entropy
+  int nans;      // NaN logits in the row
 };
 
-// e[v] = exp(logits[v] / T - max).
+// e[v] = exp(logits[v] / T - max). Logits of -inf (masked-out entries) get probability 0.
 HIROC_MULTIVERSION
 RowSoftmax SoftmaxRow(const float* __restrict logits, int64_t vocab, float inv_t,
                       float* __restrict e) {
   float m = -std::numeric_limits<float>::infinity();
-#pragma omp simd reduction(max : m)
-  for (int64_t v = 0; v < vocab; ++v) m = std::max(m, logits[v] * inv_t);
+  int nans = 0;
+#pragma omp simd reduction(max : m) reduction(+ : nans)
+  for (int64_t v = 0; v < vocab; ++v) {
+    m = std::max(m, logits[v] * inv_t);
+    nans += logits[v] != logits[v];
+  }
   float sum = 0.f, sum_ex = 0.f;
 #pragma omp simd reduction(+ : sum, sum_ex)
   for (int64_t v = 0; v < vocab; ++v) {
@@ -37,9 +42,9 @@ RowSoftmax SoftmaxRow(const float* __restrict logits, int64_t vocab, float inv_t
     const float ex = ExpNonPositive(x);
     e[v] = ex;
     sum += ex;
-    sum_ex += ex * x;
+    sum_ex += ex * std::max(x, -88.0f);  // ex is 0 below -87: keeps 0 * -inf out
   }
-  return {m, sum, sum_ex};
+  return {m, sum, sum_ex, nans};
 }
 
 // g[v] = -scale * e[v] / sum, then g[token] += scale.
@@ -105,7 +110,7 @@ PpoClipResult PpoClipLoss(const float* logits, const int64_t* tokens, const floa
       }
       const float* z = logits + r * vocab;
       const RowSoftmax s = SoftmaxRow(z, vocab, inv_t_f, e.data());
-      if (!std::isfinite(s.sum) || !std::isfinite(s.sum_ex) || !std::isfinite(s.max)) {
+      if (s.nans > 0 || !std::isfinite(s.max) || !std::isfinite(z[tok])) {
         if (p.bad_logits < 0) p.bad_logits = r;
         if (g) std::memset(g, 0, sizeof(float) * vocab);
         continue;

@@ -13,10 +13,10 @@ namespace hiroc::rl {
 enum class LossAgg { kTokenMean, kSeqMeanTokenSum, kSeqMeanTokenMean };
 
 struct PpoClipConfig {
-  float temperature = 1.0f;
-  float clip_low = 0.2f;
-  float clip_high = 0.28f;
-  float dual_clip = 0.0f;  // c > 1 enables dual clip; 0 disables
+  double temperature = 1.0;
+  double clip_low = 0.2;
+  double clip_high = 0.28;
+  double dual_clip = 0.0;  // c > 1 enables dual clip; 0 disables
   LossAgg agg = LossAgg::kTokenMean;
 };
 
@@ -30,7 +30,8 @@ struct PpoClipResult {
   double entropy = 0.0;         // entropy of softmax(logits / T)
   double num_tokens = 0.0;      // sum of the mask
   int64_t bad_token = -1;       // flat (b, t) index of the first token outside [0, V)
-  int64_t bad_logits = -1;      // flat (b, t) index of the first valid row with NaN or inf logits
+  int64_t bad_logits = -1;  // flat (b, t) index of the first valid row with a NaN or +inf logit,
+                           // or a non-finite logit at the sampled token
 };
 
 // logits (B, T, V) float32; tokens (B, T) int64 in [0, V); old_logp (B, T); advantages (B,) or

@@ -59,6 +59,9 @@ class ActionStats:
                 raise ValueError(f"stats '{key}' is not finite at dimension {bad}")
         if dim[0] == 0:
             raise ValueError("stats have zero dimensions")
+        span = np.flatnonzero(~np.isfinite(self.q99 - self.q01))
+        if span.size:
+            raise ValueError(f"q99 - q01 overflows float32 at dimension {int(span[0])}")
         wrong = np.flatnonzero(self.q99 < self.q01)
         if wrong.size:
             d = int(wrong[0])
@@ -219,12 +222,18 @@ def _is_tensor(x: Any) -> bool:
 
 def _as_array(x: Any, dtype: type, name: str) -> np.ndarray:
     """A NumPy view of `x` (no copy) after checking dtype and layout."""
+    want = np.dtype(dtype)
     if _is_tensor(x):
         if x.device.type != "cpu":
             raise ValueError(f"{name} must be on the CPU, got a tensor on {x.device}")
+        if str(x.dtype) != f"torch.{want.name}":
+            raise ValueError(f"{name} must be {want.name}, got {x.dtype}")
         x = x.detach().numpy()
     elif not isinstance(x, np.ndarray):
-        x = np.asarray(x, dtype=dtype)  # Python lists: a fresh array is no hidden copy
+        # Python lists: convert when the kind matches (no caller buffer to preserve)
+        x = np.asarray(x)
+        if x.dtype.kind == want.kind or (want.kind == "f" and x.dtype.kind in "iu"):
+            x = x.astype(want)
     if x.dtype != dtype:
         raise ValueError(
             f"{name} must be {np.dtype(dtype).name}, got {x.dtype}; convert with "
@@ -238,6 +247,8 @@ def _as_array(x: Any, dtype: type, name: str) -> np.ndarray:
 def _output(out: Any, shape: tuple, dtype: type, name: str) -> np.ndarray:
     if out is None:
         return np.empty(shape, dtype=dtype)
+    if not (isinstance(out, np.ndarray) or _is_tensor(out)):
+        raise ValueError(f"{name} must be a NumPy array or a CPU tensor, got {type(out).__name__}")
     arr = _as_array(out, dtype, name)
     if arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")

@@ -53,7 +53,7 @@ def ppo_clip_loss(
 
     Args:
         logits: (B, T, V) float action-token logits of the current policy.
-        tokens: (B, T) int64 sampled token classes in [0, V).
+        tokens: (B, T) int64 sampled token classes in [0, V) (any id where mask is 0).
         old_logp: (B, T) log-probs of `tokens` under the rollout policy (at the same temperature).
         advantages: (B,) per trajectory or (B, T) per token.
         mask: (B, T) bool or float; 0 marks padding (after the episode ends).
@@ -124,7 +124,9 @@ def _ppo_clip_torch(
 ):
     work = logits.float() if logits.dtype in (torch.float16, torch.bfloat16) else logits
     logp_all = torch.log_softmax(work / temperature, dim=-1)
-    logp = logp_all.gather(-1, tokens.unsqueeze(-1)).squeeze(-1)
+    valid = mask != 0
+    safe_tokens = torch.where(valid, tokens, torch.zeros_like(tokens))  # padding may be any id
+    logp = logp_all.gather(-1, safe_tokens.unsqueeze(-1)).squeeze(-1)
     log_ratio = logp - old_logp.to(logp.dtype)
     ratio = torch.exp(torch.clamp(log_ratio, -20.0, 20.0))
     adv = advantages.to(logp.dtype)
@@ -136,15 +138,15 @@ def _ppo_clip_torch(
     loss = _aggregate(pg, m, agg)
     with torch.no_grad():
         n = m.sum()
-        denom = n.clamp(min=1)
+        denom = torch.where(n > 0, n, torch.ones_like(n))
         a = adv.expand_as(ratio)
-        entropy = -(logp_all.exp() * logp_all).sum(-1)
+        entropy = torch.special.entr(logp_all.exp()).sum(-1)  # 0 log 0 = 0 for masked-out logits
         dual_frac = ((a < 0) & (ratio > dual_clip)) if dual_clip is not None else ratio < 0
         metrics = {
             "clip_frac_high": ((a > 0) & (ratio > 1.0 + clip_high)),
             "clip_frac_low": ((a < 0) & (ratio < 1.0 - clip_low)),
             "dual_clip_frac": dual_frac,
-            "approx_kl": old_logp.to(logp.dtype) - logp,
+            "approx_kl": torch.where(valid, old_logp.to(logp.dtype) - logp, 0.0),
             "entropy": entropy,
         }
         out = {k: float((v.to(m.dtype) * m).sum() / denom) for k, v in metrics.items()}
@@ -203,13 +205,13 @@ def _check_inputs(logits: Any, tokens: Any, old_logp: Any, advantages: Any, mask
     if tokens.is_floating_point() or tokens.dtype == torch.bool:
         raise ValueError(f"tokens must be an integer tensor, got {tokens.dtype}")
     tokens = tokens.long()
-    out_of_range = (tokens < 0) | (tokens >= v)
+    mask = tensor(mask, "mask", ((b, t),))
+    out_of_range = ((tokens < 0) | (tokens >= v)) & (mask != 0)  # padding ids are ignored
     if out_of_range.any():
         idx = _first_index(out_of_range)
         raise ValueError(f"token {int(tokens[idx])} at index {idx} is outside [0, {v})")
     old_logp = tensor(old_logp, "old_logp", ((b, t),))
     advantages = tensor(advantages, "advantages", ((b,), (b, t)))
-    mask = tensor(mask, "mask", ((b, t),))
     for name, x in (("old_logp", old_logp), ("advantages", advantages)):
         if not x.is_floating_point():
             raise ValueError(f"{name} must be floating point, got {x.dtype}")
