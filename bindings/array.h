@@ -12,10 +12,9 @@ template <typename T>
 using CArray = pybind11::array_t<T, pybind11::array::c_style>;
 
 // Formats a flat index into `shape` as "(i, j, ...)" for error messages.
-inline std::string IndexString(int64_t flat, const pybind11::array& like, int ndim_used = -1) {
-  const int nd = ndim_used < 0 ? static_cast<int>(like.ndim()) : ndim_used;
+inline std::string IndexString(int64_t flat, const pybind11::array& like) {
   std::string s;
-  for (int d = nd - 1; d >= 0; --d) {
+  for (int d = static_cast<int>(like.ndim()) - 1; d >= 0; --d) {
     const int64_t dim = like.shape(d);
     s = std::to_string(flat % dim) + (s.empty() ? "" : ", ") + s;
     flat /= dim;

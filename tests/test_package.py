@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 import hiroc
 from hiroc.cli import main
 
@@ -34,10 +36,9 @@ def test_info_json(capsys):
 
 
 def test_unknown_command_exits_with_usage_error(capsys):
-    try:
+    with pytest.raises(SystemExit) as e:
         main(["no-such-command"])
-    except SystemExit as e:
-        assert e.code == 2
+    assert e.value.code == 2
     assert "invalid choice" in capsys.readouterr().err
 
 

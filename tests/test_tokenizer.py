@@ -56,7 +56,7 @@ def test_decode_inverts_encode_within_one_bin(rng):
     s = tok.stats
     x = rng.uniform(s.q01, s.q99, size=(3000, 7)).astype(np.float32)
     x[:, 6] = np.clip(x[:, 6], -1, 1)
-    width = np.where(s.mask, (s.q99 - s.q01) * 2 / 255 / 2, 2 / 255)  # one bin in action units
+    width = np.where(s.mask, (s.q99 - s.q01) / 255, 2 / 255)  # one bin in action units
     err = np.abs(tok.decode(tok.encode(x)) - x)
     assert np.all(err <= width + 1e-6)
 

@@ -77,7 +77,7 @@ TEST(ActionTokenizer, RoundTripWithinOneBin) {
   ASSERT_EQ(tok.Decode(t.data(), rows, back.data()), -1);
   for (int i = 0; i < rows * 7; ++i) {
     const int d = i % 7;
-    const double width = (s.q99[d] - s.q01[d]) / 255.0 * (d < 6 ? 1.0 : 1.0);
+    const double width = (s.q99[d] - s.q01[d]) / 255.0;  // one bin
     ASSERT_LE(std::abs(back[i] - a[i]), width + 1e-6) << "index " << i;
   }
 }
