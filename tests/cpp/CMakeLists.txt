@@ -1,9 +1,10 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-foreach(name parallel_test action_tokenizer_test advantages_test ppo_loss_test task_spec_test)
+foreach(name parallel_test action_tokenizer_test advantages_test ppo_loss_test task_spec_test
+             object_model_test)
   add_executable(${name} ${name}.cc)
-  target_link_libraries(${name} PRIVATE hiroc_tokenize hiroc_rl hiroc_tasks GTest::gtest_main)
+  target_link_libraries(${name} PRIVATE hiroc_tokenize hiroc_rl hiroc_tasks hiroc_sim GTest::gtest_main)
   hiroc_target_options(${name})
   gtest_discover_tests(${name})
 endforeach()

@@ -1,0 +1,398 @@
+#include "cpp/expert/expert.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include "cpp/expert/ik.h"
+
+namespace hiroc::expert {
+namespace {
+
+using Eigen::AngleAxisd;
+using Eigen::Isometry3d;
+using Eigen::Matrix3d;
+using Eigen::Vector3d;
+using tasks::SubgoalKind;
+
+constexpr double kPreGrasp = 0.10;  // m above a grasp before descending
+
+Matrix3d Frame(const Vector3d& x, const Vector3d& z) {
+  Matrix3d r;
+  r.col(0) = x.normalized();
+  r.col(2) = z.normalized();
+  r.col(1) = r.col(2).cross(r.col(0));
+  return r;
+}
+
+double Angle(const Matrix3d& a, const Matrix3d& b) { return AngleAxisd(a * b.transpose()).angle(); }
+
+bool IsBowlLike(const std::string& category) {
+  return category == "akita_black_bowl" || category == "glazed_rim_porcelain_ramekin";
+}
+
+}  // namespace
+
+ScriptedExpert::ScriptedExpert(tasks::TaskEnv* env, const ExpertConfig& config)
+    : env_(env), config_(config), rng_(config.seed) {}
+
+void ScriptedExpert::Reset() {
+  queue_.clear();
+  subgoal_ = -1;
+  steps_ = 0;
+}
+
+void ScriptedExpert::Add(const Vector3d& pos, const Matrix3d& rot, double gripper, double tol,
+                         int max_steps) {
+  Waypoint w;
+  w.pos = pos;
+  w.rot = rot;
+  w.gripper = gripper;
+  w.tol = tol;
+  w.max_steps = max_steps;
+  queue_.push_back(w);
+}
+
+Matrix3d ScriptedExpert::TopDown(Vector3d closing, const Matrix3d& from) const {
+  closing.z() = 0;
+  const Vector3d down(0, 0, -1);
+  const Matrix3d a = Frame(closing, down), b = Frame(-closing, down);
+  return Angle(a, from) <= Angle(b, from) ? a : b;
+}
+
+bool ScriptedExpert::Reachable(const Vector3d& pos, const Matrix3d& rot) const {
+  IkRequest req;
+  req.base = Isometry3d(Eigen::Translation3d(env_->world().robot_base()));
+  req.target_pos = pos;
+  req.target_rot = rot;
+  req.seed = env_->world().arm_q();
+  req.floor_z = env_->table_z();
+  return SolveIk(req).ok;
+}
+
+double ScriptedExpert::Clearance(const tasks::Subgoal& g) const {
+  (void)g;
+  return 0.22;  // clears the cabinet (0.22), basket rim (0.15) and the stove
+}
+
+void ScriptedExpert::TargetSurface(const tasks::Subgoal& g, Vector3d* center,
+                                   double* surface) const {
+  const sim::World& w = env_->world();
+  const int target = w.FindObject(g.target);
+  if (target >= 0) {
+    const Isometry3d pose = w.ObjectPose(target);
+    const sim::ObjectModel& m = *w.object(target).model;
+    *center = pose.translation();
+    *surface = pose.translation().z() + (IsBowlLike(m.category) ? 0.012 : m.top_z);
+    return;
+  }
+  const tasks::SiteRef& site = env_->Site(g.target);
+  const Isometry3d pose = env_->SitePose(site);
+  *center = pose.translation();
+  bool in = false;
+  for (const tasks::Predicate& p : env_->spec().problem.goal) {
+    if (p.args.size() == 2 && p.args[0] == g.object && p.args[1] == g.target) in = p.op == "in";
+  }
+  *surface = in ? pose.translation().z() - site.half.z() + 0.005
+                : pose.translation().z() + site.half.z();
+}
+
+// ---- subgoal primitives ----
+
+void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
+  const sim::World& w = env_->world();
+  const int object = w.FindObject(g.object);
+  if (object < 0 || !w.object(object).model->joints.empty()) {
+    PlanArticulation(g);
+    return;
+  }
+  const Isometry3d pose = w.ObjectPose(object);
+  const sim::ObjectModel& m = *w.object(object).model;
+  if (m.grasps.empty()) throw std::logic_error(m.category + " has no grasp");
+  // best reachable grasp: least rotation from the current hand orientation
+  const Matrix3d now = w.EefRot();
+  double best = std::numeric_limits<double>::infinity();
+  Vector3d point;
+  Matrix3d rot;
+  bool reachable = false;
+  for (const sim::Grasp& gr : m.grasps) {
+    const Vector3d p = pose * gr.point;
+    Vector3d axis = pose.linear() * gr.closing_axis;
+    if (gr.yaw_free) axis = now.col(0);
+    const Matrix3d r = TopDown(axis, now);
+    const bool ok = Reachable(p, r) && Reachable(p + Vector3d(0, 0, kPreGrasp), r);
+    const double cost = Angle(r, now) + 2.0 * (p - w.EefPos()).head<2>().norm() + (ok ? 0 : 100);
+    if (cost < best) {
+      best = cost;
+      point = p;
+      rot = r;
+      reachable = ok;
+    }
+  }
+  (void)reachable;  // an unreachable best grasp is still tried: the OSC gets as close as it can
+  grasp_point_ = point;
+  const Vector3d above = point + Vector3d(0, 0, kPreGrasp);
+  Add(Vector3d(w.EefPos().x(), w.EefPos().y(), std::max(w.EefPos().z(), above.z())), rot, -1,
+      0.03, 25);
+  Add(above, rot, -1, 0.01);
+  Add(point, rot, -1, 0.006, 40);
+  queue_.back().speed = 0.6;
+}
+
+void ScriptedExpert::PlanLift(const tasks::Subgoal& g) {
+  const sim::World& w = env_->world();
+  Waypoint close;
+  close.pos = w.EefPos();
+  close.rot = w.EefRot();
+  close.gripper = 1;
+  close.tol = 1;
+  close.min_steps = 4;
+  close.max_steps = 20;
+  close.until_grasped = true;
+  queue_.push_back(close);
+  const double z = std::max(w.EefPos().z() + 0.08, env_->table_z() + Clearance(g));
+  Add(Vector3d(w.EefPos().x(), w.EefPos().y(), z), w.EefRot(), 1, 0.02, 40);
+}
+
+void ScriptedExpert::PlanMoveTo(const tasks::Subgoal& g) {
+  const sim::World& w = env_->world();
+  const int object = env_->ObjectIndex(g.object);
+  Vector3d center;
+  double surface;
+  TargetSurface(g, &center, &surface);
+  const Vector3d offset = w.ObjectPose(object).translation() - w.EefPos();
+  const double object_height = w.object(object).model->top_z - w.object(object).model->bottom_z;
+  const double z = std::max({w.EefPos().z(), env_->table_z() + Clearance(g),
+                             surface + object_height + 0.06 - offset.z()});
+  Vector3d goal(center.x() - offset.x(), center.y() - offset.y(), z);
+  Add(goal, w.EefRot(), 1, 0.01, 80);
+}
+
+void ScriptedExpert::PlanPlace(const tasks::Subgoal& g) {
+  const sim::World& w = env_->world();
+  const int object = env_->ObjectIndex(g.object);
+  Vector3d center;
+  double surface;
+  TargetSurface(g, &center, &surface);
+  const Isometry3d pose = w.ObjectPose(object);
+  const double bottom = pose.translation().z() + w.object(object).model->bottom_z;
+  const double lower = surface + 0.015 - bottom;  // eef displacement that puts it 1.5 cm above
+  const Vector3d offset = pose.translation() - w.EefPos();
+  Vector3d down(center.x() - offset.x(), center.y() - offset.y(), w.EefPos().z() + lower);
+  Add(down, w.EefRot(), 1, 0.008, 50);
+  queue_.back().speed = 0.5;
+  Waypoint open;
+  open.pos = down;
+  open.rot = w.EefRot();
+  open.gripper = -1;
+  open.tol = 1;
+  open.min_steps = 6;
+  open.max_steps = 6;
+  queue_.push_back(open);
+  Add(down + Vector3d(0, 0, 0.10), w.EefRot(), -1, 0.02, 30);
+}
+
+void ScriptedExpert::PlanPush(const tasks::Subgoal& g) {
+  const sim::World& w = env_->world();
+  const int object = env_->ObjectIndex(g.object);
+  const tasks::SiteRef& site = env_->Site(g.target);
+  const Vector3d target = env_->SitePose(site).translation();
+  const Vector3d start = w.ObjectPose(object).translation();
+  Vector3d dir = target - start;
+  dir.z() = 0;
+  const double dist = dir.norm();
+  dir /= std::max(dist, 1e-6);
+  const double radius = 0.07 + 0.025;  // plate radius plus the fingers
+  const double z = env_->table_z() + 0.012;
+  const Matrix3d rot = TopDown(dir.cross(Vector3d::UnitZ()), w.EefRot());
+  const Vector3d behind = start - radius * dir;
+  Add(Vector3d(behind.x(), behind.y(), z + 0.12), rot, 1, 0.015);
+  Add(Vector3d(behind.x(), behind.y(), z), rot, 1, 0.006, 40);
+  const Vector3d end = target - (radius - 0.01) * dir;
+  Add(Vector3d(end.x(), end.y(), z), rot, 1, 0.008, 80);
+  queue_.back().speed = 0.5;
+  Add(Vector3d(end.x(), end.y(), z + 0.12), rot, 1, 0.02, 30);
+}
+
+void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
+  sim::World& w = env_->world();
+  const auto [object, joint] = env_->Articulation(g.object);
+  const sim::ObjectInstance& inst = w.object(object);
+  const sim::JointDef& j = inst.model->joints[joint];
+  const Isometry3d part = w.PartPose(object, j.part);
+  const sim::Site* handle = inst.model->FindSite("handle_" + j.name);
+  const Vector3d h = part * (handle ? handle->center : Vector3d::Zero());
+  const Matrix3d now = w.EefRot();
+  const bool approach = g.kind == SubgoalKind::kApproach;
+
+  if (j.type == sim::JointType::kSlide) {
+    // drawers open toward -axis: grasp the bar horizontally (fingers pinch it top and bottom)
+    const Vector3d out = -(inst.base_pose.linear() * j.axis);
+    if (g.kind == SubgoalKind::kClose) {
+      const Matrix3d rot = TopDown(out.cross(Vector3d::UnitZ()), now);
+      const double q = w.JointPosition(object, joint);
+      const Vector3d start = h + 0.035 * out, closed = h + out * q + 0.005 * out;
+      Add(Vector3d(start.x(), start.y(), h.z() + 0.15), rot, 1, 0.015);
+      Add(Vector3d(start.x(), start.y(), h.z() + 0.005), rot, 1, 0.008, 40);
+      Add(Vector3d(closed.x(), closed.y(), h.z() + 0.005), rot, 1, 0.008, 80);
+      queue_.back().speed = 0.6;
+      Add(Vector3d(closed.x(), closed.y(), h.z() + 0.15) + 0.05 * out, rot, -1, 0.02, 30);
+      return;
+    }
+    Matrix3d rot = Frame(Vector3d::UnitZ(), -out);
+    const Matrix3d flipped = Frame(-Vector3d::UnitZ(), -out);
+    if (Angle(flipped, now) < Angle(rot, now)) rot = flipped;
+    if (approach) {
+      Add(h + 0.12 * out + Vector3d(0, 0, 0.03), rot, -1, 0.015);
+      Add(h + 0.002 * out, rot, -1, 0.005, 50);
+      queue_.back().speed = 0.5;
+      return;
+    }
+    Waypoint close;
+    close.pos = w.EefPos();
+    close.rot = rot;
+    close.gripper = 1;
+    close.tol = 1;
+    close.min_steps = 4;
+    close.max_steps = 20;
+    close.until_grasped = true;
+    queue_.push_back(close);
+    Add(w.EefPos() + 0.17 * out, rot, 1, 0.01, 80);
+    queue_.back().speed = 0.5;
+    Waypoint open = close;
+    open.pos = w.EefPos() + 0.17 * out;
+    open.gripper = -1;
+    open.until_grasped = false;
+    open.min_steps = open.max_steps = 6;
+    queue_.push_back(open);
+    Add(open.pos + 0.08 * out, rot, -1, 0.02, 30);
+    return;
+  }
+
+  if (j.name == "button") {
+    // the stove knob: pinch its grip bar from above, then twist about the vertical axis
+    const Vector3d bar_axis = part.linear() * Vector3d::UnitX();
+    const Matrix3d rot = TopDown(bar_axis.cross(Vector3d::UnitZ()), now);
+    if (approach) {
+      Add(h + Vector3d(0, 0, kPreGrasp), rot, -1, 0.01);
+      Add(h, rot, -1, 0.005, 40);
+      queue_.back().speed = 0.5;
+      return;
+    }
+    Waypoint close;
+    close.pos = w.EefPos();
+    close.rot = rot;
+    close.gripper = 1;
+    close.tol = 1;
+    close.min_steps = 4;
+    close.max_steps = 20;
+    close.until_grasped = true;
+    queue_.push_back(close);
+    const Matrix3d twisted = AngleAxisd(1.2, Vector3d::UnitZ()).toRotationMatrix() * rot;
+    Add(w.EefPos(), twisted, 1, 0.01, 50);
+    queue_.back().speed = 0.4;
+    Waypoint open = close;
+    open.rot = twisted;
+    open.gripper = -1;
+    open.until_grasped = false;
+    open.min_steps = open.max_steps = 6;
+    queue_.push_back(open);
+    Add(w.EefPos() + Vector3d(0, 0, 0.1), twisted, -1, 0.02, 30);
+    return;
+  }
+
+  // a hinged door: sweep a closed fist along the door's outer face toward q = 0 (Close), or
+  // pull its handle round (Open)
+  const Vector3d anchor = inst.base_pose * j.anchor;
+  const double q = w.JointPosition(object, joint);
+  const double radius = 0.2;
+  auto point_at = [&](double angle, double side) {
+    const Matrix3d r = inst.base_pose.linear() * AngleAxisd(angle, j.axis).toRotationMatrix();
+    return Vector3d(anchor + radius * (r * Vector3d::UnitX()) + side * (r * Vector3d::UnitY()));
+  };
+  const Matrix3d rot = TopDown(now.col(0), now);
+  const double z = anchor.z();
+  if (g.kind == SubgoalKind::kClose) {
+    const Vector3d start = point_at(q, -0.06);
+    Add(Vector3d(start.x(), start.y(), z + 0.15), rot, 1, 0.015);
+    Add(Vector3d(start.x(), start.y(), z), rot, 1, 0.008, 40);
+    for (double a = q + 0.25; a < 0.1; a += 0.25) {
+      const Vector3d p = point_at(std::min(a, 0.08), -0.045);
+      Add(Vector3d(p.x(), p.y(), z), rot, 1, 0.01, 30);
+      queue_.back().speed = 0.6;
+    }
+    const Vector3d p = point_at(0.08, -0.045);
+    Add(Vector3d(p.x(), p.y(), z), rot, 1, 0.008, 30);
+    Add(Vector3d(p.x(), p.y(), z) + 0.1 * (inst.base_pose.linear() * -Vector3d::UnitY()), rot, -1,
+        0.02, 30);
+    return;
+  }
+  throw std::logic_error("no primitive to open " + g.object);
+}
+
+void ScriptedExpert::Plan(int index) {
+  const tasks::Subgoal& g = env_->spec().subgoals.at(index);
+  switch (g.kind) {
+    case SubgoalKind::kApproach:
+      PlanApproach(g);
+      break;
+    case SubgoalKind::kLift:
+      PlanLift(g);
+      break;
+    case SubgoalKind::kMoveTo:
+      PlanMoveTo(g);
+      break;
+    case SubgoalKind::kPlace:
+      PlanPlace(g);
+      break;
+    case SubgoalKind::kPush:
+      PlanPush(g);
+      break;
+    case SubgoalKind::kOpen:
+    case SubgoalKind::kClose:
+    case SubgoalKind::kTurnOn:
+      PlanArticulation(g);
+      break;
+  }
+}
+
+bool ScriptedExpert::Act(double action[7], int* subgoal) {
+  const sim::World& w = env_->world();
+  const int num = static_cast<int>(env_->spec().subgoals.size());
+  while (queue_.empty()) {
+    if (subgoal_ + 1 >= num) {
+      for (int i = 0; i < 6; ++i) action[i] = 0;
+      action[6] = -1;
+      *subgoal = num;
+      return false;
+    }
+    ++subgoal_;
+    steps_ = 0;
+    Plan(subgoal_);
+  }
+  const Waypoint& wp = queue_.front();
+  const Vector3d dp = wp.pos - w.EefPos();
+  const AngleAxisd dr(wp.rot * w.EefRot().transpose());
+  const Vector3d rotvec = dr.angle() * dr.axis();
+  // OSC_POSE moves the goal to current + 0.05 a (m) and Rot(0.5 a) · current: command the rest
+  std::normal_distribution<double> noise(0, config_.action_noise);
+  for (int i = 0; i < 3; ++i) {
+    const double n = config_.action_noise > 0 ? noise(rng_) : 0.0;
+    action[i] = std::clamp(dp[i] / 0.05 + n, -wp.speed, wp.speed);
+    const double m = config_.action_noise > 0 ? noise(rng_) : 0.0;
+    action[i + 3] = std::clamp(rotvec[i] / 0.5 + m, -1.0, 1.0);
+  }
+  action[6] = wp.gripper;
+  *subgoal = subgoal_;
+  ++steps_;
+  const bool reached = wp.until_grasped ? w.grasped_object() >= 0
+                                        : dp.norm() < wp.tol && dr.angle() < 0.06;
+  if ((steps_ >= wp.min_steps && reached) || steps_ >= wp.max_steps) {
+    queue_.pop_front();
+    steps_ = 0;
+  }
+  return true;
+}
+
+}  // namespace hiroc::expert

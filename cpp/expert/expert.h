@@ -1,0 +1,67 @@
+// The scripted expert: runs a task's subgoal plan with motion primitives (top-down and
+// horizontal grasps, carry, place, pull, push, twist, sweep) whose grasp poses are picked by
+// NLopt IK (reachable inside the joint limits, links clear of the table). It emits actions in
+// the policy's 7-dim space and, for every step, the plan subgoal it is working on.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <deque>
+#include <random>
+
+#include "cpp/tasks/task_env.h"
+
+namespace hiroc::expert {
+
+struct ExpertConfig {
+  double action_noise = 0;  // std of Gaussian noise on the 6 motion dims (diverse demos)
+  uint64_t seed = 0;
+};
+
+class ScriptedExpert {
+ public:
+  ScriptedExpert(tasks::TaskEnv* env, const ExpertConfig& config = {});
+
+  void Reset();  // call after every env reset
+  // The next action and the subgoal it serves; returns false once the plan is finished (the
+  // action is then a hold with the gripper open).
+  bool Act(double action[7], int* subgoal);
+
+ private:
+  struct Waypoint {
+    Eigen::Vector3d pos;
+    Eigen::Matrix3d rot;
+    double gripper = -1;   // -1 open, +1 close
+    double tol = 0.008;    // m
+    double speed = 1.0;    // action magnitude cap
+    int min_steps = 0;
+    int max_steps = 60;
+    bool until_grasped = false;  // done as soon as the grasp assist holds something
+  };
+
+  void Plan(int index);
+  void PlanApproach(const tasks::Subgoal& g);
+  void PlanArticulation(const tasks::Subgoal& g);
+  void PlanLift(const tasks::Subgoal& g);
+  void PlanMoveTo(const tasks::Subgoal& g);
+  void PlanPlace(const tasks::Subgoal& g);
+  void PlanPush(const tasks::Subgoal& g);
+  void Add(const Eigen::Vector3d& pos, const Eigen::Matrix3d& rot, double gripper,
+           double tol = 0.008, int max_steps = 60);
+  // The grasp frame for a horizontal closing axis, rotated as little as possible from `from`.
+  Eigen::Matrix3d TopDown(Eigen::Vector3d closing, const Eigen::Matrix3d& from) const;
+  bool Reachable(const Eigen::Vector3d& pos, const Eigen::Matrix3d& rot) const;
+  // Where the held object's bottom must go for the target (object, site) and the target centre.
+  void TargetSurface(const tasks::Subgoal& g, Eigen::Vector3d* center, double* surface) const;
+  double Clearance(const tasks::Subgoal& g) const;  // carry height above the table
+
+  tasks::TaskEnv* env_;
+  ExpertConfig config_;
+  std::mt19937_64 rng_;
+  std::deque<Waypoint> queue_;
+  int subgoal_ = -1;
+  int steps_ = 0;
+  Eigen::Vector3d grasp_point_ = Eigen::Vector3d::Zero();
+};
+
+}  // namespace hiroc::expert
