@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <stdexcept>
+#include <vector>
 
 #include "cpp/expert/ik.h"
 
@@ -71,6 +72,41 @@ bool ScriptedExpert::Reachable(const Vector3d& pos, const Matrix3d& rot) const {
   return SolveIk(req).ok;
 }
 
+double ScriptedExpert::HandClearance(const Vector3d& grip, const Matrix3d& rot,
+                                     int ignore) const {
+  // plan view of the gripper at a grasp: the hand, a 0.21 x 0.07 m box from 3.9 cm above the
+  // grip site up, and the open fingers, 0.12 x 0.024 m from 4 mm below it; the gap to every other
+  // shape that rises above either one's underside
+  struct Footprint {
+    double half_along, half_across, bottom;
+  };
+  const Footprint parts[] = {{0.105, 0.035, grip.z() + 0.039}, {0.06, 0.012, grip.z() - 0.004}};
+  const sim::World& w = env_->world();
+  const Vector3d along = rot.col(0), across = rot.col(1);
+  double clear = std::numeric_limits<double>::infinity();
+  for (int o = 0; o < w.num_objects(); ++o) {
+    if (o == ignore) continue;
+    const sim::ObjectInstance& inst = w.object(o);
+    for (size_t part = 0; part < inst.model->parts.size(); ++part) {
+      const Isometry3d pose = w.PartPose(o, static_cast<int>(part));
+      for (const sim::Shape& s : inst.model->parts[part].shapes) {
+        const Vector3d c = pose * s.pos;
+        const bool box = s.type == sim::ShapeType::kBox;
+        const double radius = box ? std::hypot(s.size.x(), s.size.y()) : s.size.x();
+        const double top = c.z() + (box ? s.size.z() : s.size.x() + s.size.y());
+        const Vector3d d = c - grip;
+        for (const Footprint& f : parts) {
+          if (top < f.bottom) continue;
+          const double dx = std::max(0.0, std::abs(d.dot(along)) - f.half_along);
+          const double dy = std::max(0.0, std::abs(d.dot(across)) - f.half_across);
+          clear = std::min(clear, std::hypot(dx, dy) - radius);
+        }
+      }
+    }
+  }
+  return clear;
+}
+
 double ScriptedExpert::Clearance(const tasks::Subgoal& g) const {
   (void)g;
   return 0.22;  // clears the cabinet (0.22), basket rim (0.15) and the stove
@@ -110,7 +146,7 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   const Isometry3d pose = w.ObjectPose(object);
   const sim::ObjectModel& m = *w.object(object).model;
   if (m.grasps.empty()) throw std::logic_error(m.category + " has no grasp");
-  // best reachable grasp: least rotation from the current hand orientation
+  // best grasp: reachable, the hand's footprint clear of its neighbours, least rotation
   const Matrix3d now = w.EefRot();
   double best = std::numeric_limits<double>::infinity();
   Vector3d point;
@@ -118,23 +154,42 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   bool reachable = false;
   for (const sim::Grasp& gr : m.grasps) {
     const Vector3d p = pose * gr.point;
-    Vector3d axis = pose.linear() * gr.closing_axis;
-    if (gr.yaw_free) axis = now.col(0);
-    const Matrix3d r = TopDown(axis, now);
-    const bool ok = Reachable(p, r) && Reachable(p + Vector3d(0, 0, kPreGrasp), r);
-    const double cost = Angle(r, now) + 2.0 * (p - w.EefPos()).head<2>().norm() + (ok ? 0 : 100);
-    if (cost < best) {
-      best = cost;
-      point = p;
-      rot = r;
-      reachable = ok;
+    const Vector3d axis = gr.yaw_free ? now.col(0) : Vector3d(pose.linear() * gr.closing_axis);
+    // a closing axis turned by θ spans width / cos θ: turn it where that still fits
+    std::vector<double> turns;
+    const int n = gr.yaw_free ? 12 : 7;
+    for (int k = 0; k < n; ++k) {
+      const double t = gr.yaw_free ? k * M_PI / n : (k - 3) * M_PI / 12;
+      if (gr.width / std::cos(t) < 0.07) turns.push_back(t);
+    }
+    for (double t : turns) {
+      const Matrix3d r = TopDown(AngleAxisd(t, Vector3d::UnitZ()) * axis, now);
+      const double clear = HandClearance(p, r, object);
+      const double cost = Angle(r, now) * 0.3 + (p - w.EefPos()).head<2>().norm() +
+                          50 * std::max(0.0, 0.02 - clear);
+      if (cost >= best) continue;
+      const bool ok = Reachable(p, r) && Reachable(p + Vector3d(0, 0, kPreGrasp), r);
+      const double total = cost + (ok ? 0 : 100);
+      if (total < best) {
+        best = total;
+        point = p;
+        rot = r;
+        reachable = ok;
+      }
     }
   }
   (void)reachable;  // an unreachable best grasp is still tried: the OSC gets as close as it can
   grasp_point_ = point;
+  // travel above everything movable, then come straight down onto the grasp
+  double travel = w.EefPos().z();
+  for (int o = 0; o < w.num_objects(); ++o) {
+    if (o == object || w.object(o).model->fixture) continue;
+    travel = std::max(travel, w.ObjectPose(o).translation().z() + w.object(o).model->top_z + 0.06);
+  }
   const Vector3d above = point + Vector3d(0, 0, kPreGrasp);
-  Add(Vector3d(w.EefPos().x(), w.EefPos().y(), std::max(w.EefPos().z(), above.z())), rot, -1,
-      0.03, 25);
+  travel = std::max(travel, above.z());
+  Add(Vector3d(w.EefPos().x(), w.EefPos().y(), travel), now, -1, 0.03, 25);
+  Add(Vector3d(point.x(), point.y(), travel), rot, -1, 0.015);
   Add(above, rot, -1, 0.01);
   Add(point, rot, -1, 0.006, 40);
   queue_.back().speed = 0.6;
@@ -161,12 +216,17 @@ void ScriptedExpert::PlanMoveTo(const tasks::Subgoal& g) {
   Vector3d center;
   double surface;
   TargetSurface(g, &center, &surface);
-  const Vector3d offset = w.ObjectPose(object).translation() - w.EefPos();
-  const double object_height = w.object(object).model->top_z - w.object(object).model->bottom_z;
-  const double z = std::max({w.EefPos().z(), env_->table_z() + Clearance(g),
-                             surface + object_height + 0.06 - offset.z()});
-  Vector3d goal(center.x() - offset.x(), center.y() - offset.y(), z);
-  Add(goal, w.EefRot(), 1, 0.01, 80);
+  // carry the object's underside 4 cm over the target's top (a basket rim, a cabinet)
+  int owner = w.FindObject(g.target);
+  if (owner < 0) owner = env_->Site(g.target).object;
+  double top = surface;
+  if (owner >= 0) top = std::max(top, w.ObjectPose(owner).translation().z() + w.object(owner).model->top_z);
+  const Isometry3d pose = w.ObjectPose(object);
+  const double hang = w.EefPos().z() - (pose.translation().z() + w.object(object).model->bottom_z);
+  const double z = std::max({w.EefPos().z(), env_->table_z() + Clearance(g), top + 0.04 + hang});
+  const Vector3d offset = pose.translation() - w.EefPos();
+  Add(Vector3d(w.EefPos().x(), w.EefPos().y(), z), w.EefRot(), 1, 0.02, 30);
+  Add(Vector3d(center.x() - offset.x(), center.y() - offset.y(), z), w.EefRot(), 1, 0.01, 80);
 }
 
 void ScriptedExpert::PlanPlace(const tasks::Subgoal& g) {

@@ -6,6 +6,27 @@
 #include <mutex>
 #include <stdexcept>
 
+// ODE's quickstep shuffles its constraint rows with dRandInt(), which reads one process-wide
+// seed: worlds stepping in parallel threads would race on it and stop being reproducible. These
+// definitions take precedence over libode's (it calls them through its PLT) and keep the
+// generator per thread; each World seeds it from its own clock before every step.
+namespace {
+thread_local unsigned long ode_seed = 0;
+}  // namespace
+
+extern "C" {
+__attribute__((visibility("default"))) unsigned long dRand() {
+  ode_seed = (1664525UL * ode_seed + 1013904223UL) & 0xffffffffUL;
+  return ode_seed;
+}
+__attribute__((visibility("default"))) unsigned long dRandGetSeed() { return ode_seed; }
+__attribute__((visibility("default"))) void dRandSetSeed(unsigned long s) { ode_seed = s; }
+__attribute__((visibility("default"))) int dRandInt(int n) {
+  // the top bits of the LCG are the random ones
+  return static_cast<int>((static_cast<unsigned long long>(dRand()) * n) >> 32);
+}
+}
+
 namespace hiroc::sim {
 
 // What a geom belongs to, for contact filtering, touch flags and the grasp check.
@@ -491,7 +512,7 @@ void World::Collide(dGeomID a, dGeomID b) {
   if (ia->owner == ib->owner && ia->owner >= 0) return;  // parts of one object or fixture
   const bool awake_a = ia->body && dBodyIsEnabled(ia->body);
   const bool awake_b = ib->body && dBodyIsEnabled(ib->body);
-  if (!awake_a && !awake_b) return;  // sleeping or static on both sides
+  if (!awake_a && !awake_b && !collide_sleeping_) return;  // sleeping or static on both sides
   if (ia->body && ib->body && dAreConnectedExcluding(ia->body, ib->body, dJointTypeContact)) {
     return;  // jointed neighbours (a drawer and its cabinet's moving siblings are not)
   }
@@ -593,13 +614,10 @@ void World::Substep() {
       }
     }
   }
-  std::fill(contact_.begin(), contact_.end(), 0);
-  pad_touch_[0] = pad_touch_[1] = -1;
-  pad_body_[0] = pad_body_[1] = nullptr;
+  ClearContactFlags(false);
   dSpaceCollide(space_, this, &World::NearCallback);
   UpdateGrasp();
-  // quickstep shuffles constraint rows with ODE's global generator: seed it from our own clock
-  dRandSetSeed(static_cast<unsigned long>(step_count_) * 131u + 7u);
+  dRandSetSeed(static_cast<unsigned long>(step_count_) * 131u + 7u);  // see dRandInt above
   dWorldQuickStep(world_, config_.timestep);
   dJointGroupEmpty(contacts_);
   UpdateSleep();
@@ -745,11 +763,28 @@ void World::SetState(const double* in) {
   RefreshContacts();
 }
 
-void World::RefreshContacts() {
-  std::fill(contact_.begin(), contact_.end(), 0);
+void World::ClearContactFlags(bool all) {
+  // sleeping objects do not move, so flags between two of them (or one and the scenery) stay
+  // valid: only pairs with an awake side are recomputed
+  std::vector<char> awake(contact_stride_, 0);
+  awake[ContactSlot(kRobot)] = 1;
+  for (int i = 0; i < num_objects(); ++i) {
+    for (dBodyID b : objects_[i].bodies) awake[ContactSlot(i)] |= b && dBodyIsEnabled(b);
+  }
+  for (int a = 0; a < contact_stride_; ++a) {
+    for (int b = 0; b < contact_stride_; ++b) {
+      if (all || awake[a] || awake[b]) contact_[a * contact_stride_ + b] = 0;
+    }
+  }
   pad_touch_[0] = pad_touch_[1] = -1;
   pad_body_[0] = pad_body_[1] = nullptr;
+}
+
+void World::RefreshContacts() {
+  ClearContactFlags(true);
+  collide_sleeping_ = true;  // after a state load, rebuild every flag
   dSpaceCollide(space_, this, &World::NearCallback);
+  collide_sleeping_ = false;
   dJointGroupEmpty(contacts_);
 }
 

@@ -108,6 +108,7 @@ class World {
   void Attach(dBodyID body, int object);
   void Release();
   void RefreshContacts();
+  void ClearContactFlags(bool all);
   void UpdateSleep();
   dSpaceID SpaceFor(int owner);
   Eigen::Isometry3d FingerFrame(const Eigen::Isometry3d& link7_pose, int finger, double q) const;
@@ -154,6 +155,7 @@ class World {
   int pad_touch_[2] = {-1, -1};  // object whose inner-face contact each pad had this substep
   dBodyID pad_body_[2] = {nullptr, nullptr};
 
+  bool collide_sleeping_ = false;
   int step_count_ = 0;
   bool built_robot_ = false;
 };
