@@ -1,6 +1,7 @@
 #include "cpp/expert/expert.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -72,17 +73,42 @@ bool ScriptedExpert::Reachable(const Vector3d& pos, const Matrix3d& rot) const {
   return SolveIk(req).ok;
 }
 
+namespace {
+
+// Plan-view rectangle: centre, unit axis of its first side, half sizes.
+struct Rect {
+  Eigen::Vector2d c, u;
+  double h1, h2;
+};
+
+// Separating-axis gap between two rectangles: positive = apart by at least that much, negative
+// = overlapping.
+double RectGap(const Rect& a, const Rect& b) {
+  const Eigen::Vector2d axes[4] = {a.u, {-a.u.y(), a.u.x()}, b.u, {-b.u.y(), b.u.x()}};
+  double gap = -std::numeric_limits<double>::infinity();
+  for (const Eigen::Vector2d& n : axes) {
+    auto radius = [&](const Rect& r) {
+      return r.h1 * std::abs(r.u.dot(n)) + r.h2 * std::abs(r.u.y() * n.x() - r.u.x() * n.y());
+    };
+    gap = std::max(gap, std::abs((b.c - a.c).dot(n)) - radius(a) - radius(b));
+  }
+  return gap;
+}
+
+}  // namespace
+
 double ScriptedExpert::HandClearance(const Vector3d& grip, const Matrix3d& rot,
                                      int ignore) const {
-  // plan view of the gripper at a grasp: the hand, a 0.21 x 0.07 m box from 3.9 cm above the
-  // grip site up, and the open fingers, 0.12 x 0.024 m from 4 mm below it; the gap to every other
-  // shape that rises above either one's underside
+  // plan view of the gripper at a grasp: the hand, a 0.21 x 0.07 m box from 3.9 to 10 cm above
+  // the grip site, and the open fingers, 0.12 x 0.024 m from 4 mm below it up to the hand; the
+  // gap to every shape of the other objects that overlaps either one in height
   struct Footprint {
-    double half_along, half_across, bottom;
+    double half_along, half_across, bottom, top;
   };
-  const Footprint parts[] = {{0.105, 0.035, grip.z() + 0.039}, {0.06, 0.012, grip.z() - 0.004}};
+  const Footprint parts[] = {{0.105, 0.035, grip.z() + 0.039, grip.z() + 0.10},
+                             {0.06, 0.012, grip.z() - 0.004, grip.z() + 0.039}};
   const sim::World& w = env_->world();
-  const Vector3d along = rot.col(0), across = rot.col(1);
+  const Eigen::Vector2d along = rot.col(0).head<2>().normalized();
   double clear = std::numeric_limits<double>::infinity();
   for (int o = 0; o < w.num_objects(); ++o) {
     if (o == ignore) continue;
@@ -91,15 +117,22 @@ double ScriptedExpert::HandClearance(const Vector3d& grip, const Matrix3d& rot,
       const Isometry3d pose = w.PartPose(o, static_cast<int>(part));
       for (const sim::Shape& s : inst.model->parts[part].shapes) {
         const Vector3d c = pose * s.pos;
-        const bool box = s.type == sim::ShapeType::kBox;
-        const double radius = box ? std::hypot(s.size.x(), s.size.y()) : s.size.x();
-        const double top = c.z() + (box ? s.size.z() : s.size.x() + s.size.y());
-        const Vector3d d = c - grip;
+        Rect shape{c.head<2>(), Eigen::Vector2d::UnitX(), s.size.x(), s.size.x()};
+        double half_z = s.size.x() + s.size.y();  // capsules and spheres: a square of radius r
+        if (s.type == sim::ShapeType::kBox) {
+          // the box's footprint in plan, for the nearly level boxes objects are made of
+          const Matrix3d r = pose.linear() * s.rot.toRotationMatrix();
+          shape.u = r.col(0).head<2>();
+          if (shape.u.norm() < 1e-6) shape.u = Eigen::Vector2d::UnitX();
+          shape.u.normalize();
+          shape.h1 = s.size.x();
+          shape.h2 = s.size.y();
+          half_z = (r.cwiseAbs() * s.size).z();
+        }
         for (const Footprint& f : parts) {
-          if (top < f.bottom) continue;
-          const double dx = std::max(0.0, std::abs(d.dot(along)) - f.half_along);
-          const double dy = std::max(0.0, std::abs(d.dot(across)) - f.half_across);
-          clear = std::min(clear, std::hypot(dx, dy) - radius);
+          if (c.z() + half_z < f.bottom || c.z() - half_z > f.top) continue;
+          const Rect gripper{grip.head<2>(), along, f.half_along, f.half_across};
+          clear = std::min(clear, RectGap(gripper, shape));
         }
       }
     }
@@ -254,25 +287,64 @@ void ScriptedExpert::PlanPlace(const tasks::Subgoal& g) {
 }
 
 void ScriptedExpert::PlanPush(const tasks::Subgoal& g) {
+  // slide the object along the table to the target with a rim grasp: two axis-aligned legs, in
+  // the order whose swept path stays clear of the other objects
   const sim::World& w = env_->world();
   const int object = env_->ObjectIndex(g.object);
-  const tasks::SiteRef& site = env_->Site(g.target);
-  const Vector3d target = env_->SitePose(site).translation();
+  const Vector3d target = env_->SitePose(env_->Site(g.target)).translation();
   const Vector3d start = w.ObjectPose(object).translation();
-  Vector3d dir = target - start;
-  dir.z() = 0;
-  const double dist = dir.norm();
-  dir /= std::max(dist, 1e-6);
-  const double radius = 0.07 + 0.025;  // plate radius plus the fingers
-  const double z = env_->table_z() + 0.012;
-  const Matrix3d rot = TopDown(dir.cross(Vector3d::UnitZ()), w.EefRot());
-  const Vector3d behind = start - radius * dir;
-  Add(Vector3d(behind.x(), behind.y(), z + 0.12), rot, 1, 0.015);
-  Add(Vector3d(behind.x(), behind.y(), z), rot, 1, 0.006, 40);
-  const Vector3d end = target - (radius - 0.01) * dir;
-  Add(Vector3d(end.x(), end.y(), z), rot, 1, 0.008, 80);
-  queue_.back().speed = 0.5;
-  Add(Vector3d(end.x(), end.y(), z + 0.12), rot, 1, 0.02, 30);
+  const double radius = 0.069;  // the plate's rim
+  std::array<Vector3d, 2> best_path{target, target};
+  double best_clear = -std::numeric_limits<double>::infinity();
+  for (int first : {1, 0}) {
+    Vector3d corner = start;
+    corner[first] = target[first];
+    double clear = std::numeric_limits<double>::infinity();
+    for (int k = 0; k <= 20; ++k) {
+      const double t = k / 20.0;
+      const Vector3d p = t < 0.5 ? Vector3d(start + 2 * t * (corner - start))
+                                 : Vector3d(corner + (2 * t - 1) * (target - corner));
+      for (int o = 0; o < w.num_objects(); ++o) {
+        if (o == object) continue;
+        const sim::ObjectModel& m = *w.object(o).model;
+        for (size_t part = 0; part < m.parts.size(); ++part) {
+          const Isometry3d pose = w.PartPose(o, static_cast<int>(part));
+          for (const sim::Shape& sh : m.parts[part].shapes) {
+            const Vector3d c = pose * sh.pos;
+            const double r = sh.type == sim::ShapeType::kBox ? std::hypot(sh.size.x(), sh.size.y())
+                                                             : sh.size.x();
+            clear = std::min(clear, (c - p).head<2>().norm() - r - radius);
+          }
+        }
+      }
+    }
+    if (clear > best_clear) {
+      best_clear = clear;
+      best_path = {corner, target};
+    }
+  }
+  Waypoint close;
+  close.pos = w.EefPos();
+  close.rot = w.EefRot();
+  close.gripper = 1;
+  close.tol = 1;
+  close.min_steps = 4;
+  close.max_steps = 20;
+  close.until_grasped = true;
+  queue_.push_back(close);
+  const Vector3d offset = w.EefPos() - start;
+  const Vector3d lift(0, 0, 0.008);  // just clear of the table: friction would break the grasp
+  for (const Vector3d& p : best_path) {
+    Add(Vector3d(p.x(), p.y(), start.z()) + offset + lift, w.EefRot(), 1, 0.008, 80);
+    queue_.back().speed = 0.5;
+  }
+  Waypoint open = close;
+  open.pos = queue_.back().pos;
+  open.gripper = -1;
+  open.until_grasped = false;
+  open.min_steps = open.max_steps = 6;
+  queue_.push_back(open);
+  Add(open.pos + Vector3d(0, 0, 0.1), w.EefRot(), -1, 0.02, 30);
 }
 
 void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
@@ -300,12 +372,16 @@ void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
       Add(Vector3d(closed.x(), closed.y(), h.z() + 0.15) + 0.05 * out, rot, -1, 0.02, 30);
       return;
     }
-    Matrix3d rot = Frame(Vector3d::UnitZ(), -out);
-    const Matrix3d flipped = Frame(-Vector3d::UnitZ(), -out);
+    // pinch the bar from the front, pitched 45° down so the hand's long side clears the table
+    // and whatever stands in front of the cabinet
+    const Vector3d in = (-out - Vector3d::UnitZ()).normalized();
+    const Vector3d bar = inst.base_pose.linear() * Vector3d::UnitX();
+    Matrix3d rot = Frame(in.cross(bar), in);
+    const Matrix3d flipped = Frame(-in.cross(bar), in);
     if (Angle(flipped, now) < Angle(rot, now)) rot = flipped;
     if (approach) {
-      Add(h + 0.12 * out + Vector3d(0, 0, 0.03), rot, -1, 0.015);
-      Add(h + 0.002 * out, rot, -1, 0.005, 50);
+      Add(h - 0.12 * in, rot, -1, 0.015);
+      Add(h + 0.002 * in, rot, -1, 0.005, 50);
       queue_.back().speed = 0.5;
       return;
     }
@@ -318,15 +394,17 @@ void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
     close.max_steps = 20;
     close.until_grasped = true;
     queue_.push_back(close);
-    Add(w.EefPos() + 0.17 * out, rot, 1, 0.01, 80);
-    queue_.back().speed = 0.5;
+    // pull straight along the slide, holding the orientation the hand has on the handle
+    Add(w.EefPos() + 0.17 * out, w.EefRot(), 1, 0.01, 80);
+    queue_.back().speed = 0.4;
     Waypoint open = close;
+    open.rot = w.EefRot();
     open.pos = w.EefPos() + 0.17 * out;
     open.gripper = -1;
     open.until_grasped = false;
     open.min_steps = open.max_steps = 6;
     queue_.push_back(open);
-    Add(open.pos + 0.08 * out, rot, -1, 0.02, 30);
+    Add(open.pos + 0.08 * out, w.EefRot(), -1, 0.02, 30);
     return;
   }
 

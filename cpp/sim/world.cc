@@ -452,6 +452,12 @@ Isometry3d World::FingerFrame(const Isometry3d& link7_pose, int finger, double q
   return frame;
 }
 
+void World::ClearHistory() {
+  Release();
+  step_count_ = 0;
+  std::fill(rest_count_.begin(), rest_count_.end(), 0);
+}
+
 double World::finger_q(int i) const { return dJointGetSliderPosition(sliders_[i]); }
 
 int World::FindObject(const std::string& name) const {
@@ -520,7 +526,10 @@ void World::Collide(dGeomID a, dGeomID b) {
   const int n = dCollide(a, b, kMaxContacts, &contact[0].geom, sizeof(dContact));
   if (n == 0) return;
   const double mu = std::max(ia->friction, ib->friction);  // MuJoCo mixes friction by max
-  for (int i = 0; i < n; ++i) {
+  // the weld replaces the grip: contacts between the hand and what it holds would only fight it
+  const bool welded = grasp_body_ && (ia->owner == kRobot || ib->owner == kRobot) &&
+                      (ia->body == grasp_body_ || ib->body == grasp_body_);
+  for (int i = 0; i < (welded ? 0 : n); ++i) {
     dSurfaceParameters& s = contact[i].surface;
     s.mode = dContactApprox1 | dContactSoftCFM | dContactSoftERP;
     s.mu = mu;
@@ -539,8 +548,11 @@ void World::Collide(dGeomID a, dGeomID b) {
     const Vector3d pad_pos = BodyPose(fingers_[pad->finger]).translation();
     const Vector3d other_pad = BodyPose(fingers_[1 - pad->finger]).translation();
     const Vector3d inward = (other_pad - pad_pos).normalized();
+    // the contact must be on the pad's inner face and push along the closing axis
     const Vector3d point(contact[0].geom.pos[0], contact[0].geom.pos[1], contact[0].geom.pos[2]);
-    if ((point - pad_pos).dot(inward) > 0) {
+    const Vector3d normal(contact[0].geom.normal[0], contact[0].geom.normal[1],
+                          contact[0].geom.normal[2]);
+    if ((point - pad_pos).dot(inward) > 0.003 && std::abs(normal.dot(inward)) > 0.25) {
       pad_touch_[pad->finger] = other->owner;
       pad_body_[pad->finger] = other->body;
     }

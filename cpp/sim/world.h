@@ -29,7 +29,7 @@ struct WorldConfig {
   // `grasp_break_force` newtons releases it.
   bool grasp_assist = true;
   int grasp_hold_substeps = 10;
-  double grasp_break_force = 60;
+  double grasp_break_force = 150;
   OscConfig osc;
 };
 
@@ -62,6 +62,8 @@ class World {
   void SetArm(const Vector7d& q, double finger);  // zero velocity; rebuilds the controller
   void SetObjectPose(int object, const Eigen::Isometry3d& pose);  // movable objects, zero velocity
   void SetJointPosition(int object, int joint, double q);
+  // Forget the history (clock, grasp, rest counters) so what follows depends on the state alone.
+  void ClearHistory();
 
   // ---- control ----
   // action: dx dy dz rx ry rz gripper, each in [-1, 1]. Returns false on a physics fault (a

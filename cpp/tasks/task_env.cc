@@ -402,6 +402,7 @@ std::vector<double> TaskEnv::SampleInitState(uint64_t seed) {
     return lo + (hi - lo) * std::uniform_real_distribution<double>(0, 1)(rng);
   };
   const sim::PandaModel& panda = sim::PandaModel::Get();
+  world_->ClearHistory();
   world_->SetArm(panda.init_q, panda.finger_init);
   // articulations as :init says (closed / off otherwise)
   for (int i = 0; i < world_->num_objects(); ++i) {
