@@ -159,9 +159,21 @@ void ScriptedExpert::TargetSurface(const tasks::Subgoal& g, Vector3d* center,
   const tasks::SiteRef& site = env_->Site(g.target);
   const Isometry3d pose = env_->SitePose(site);
   *center = pose.translation();
+  // several objects bound for one region share it side by side along its longer axis
   bool in = false;
+  int count = 0, index = 0;
   for (const tasks::Predicate& p : env_->spec().problem.goal) {
-    if (p.args.size() == 2 && p.args[0] == g.object && p.args[1] == g.target) in = p.op == "in";
+    if (p.args.size() != 2 || p.args[1] != g.target) continue;
+    if (p.args[0] == g.object) {
+      in = p.op == "in";
+      index = count;
+    }
+    ++count;
+  }
+  if (count > 1) {
+    const int axis = site.half.x() >= site.half.y() ? 0 : 1;
+    const double spacing = std::min(2 * site.half[axis] / count, 0.09);
+    *center += pose.linear().col(axis) * spacing * (index - 0.5 * (count - 1));
   }
   *surface = in ? pose.translation().z() - site.half.z() + 0.005
                 : pose.translation().z() + site.half.z();
