@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <vector>
 
 namespace hiroc::expert {
@@ -62,9 +63,7 @@ void Clearance(unsigned m, double* result, unsigned n, const double* x, double* 
   }
 }
 
-}  // namespace
-
-IkResult SolveIk(const IkRequest& request) {
+IkResult SolveOnce(const IkRequest& request, const Vector7d& start) {
   const sim::PandaModel& model = sim::PandaModel::Get();
   Problem problem{&request, &model};
   nlopt::opt opt(nlopt::LD_SLSQP, kArmDof);
@@ -76,8 +75,8 @@ IkResult SolveIk(const IkRequest& request) {
   opt.set_xtol_abs(1e-7);
   opt.set_ftol_abs(1e-12);
   opt.set_maxeval(request.max_evals);
-  Vector7d seed = request.seed.cwiseMax(model.lower).cwiseMin(model.upper);
-  std::vector<double> x(seed.data(), seed.data() + kArmDof);
+  const Vector7d clamped = start.cwiseMax(model.lower).cwiseMin(model.upper);
+  std::vector<double> x(clamped.data(), clamped.data() + kArmDof);
   double f = 0;
   try {
     opt.optimize(x, f);
@@ -96,6 +95,29 @@ IkResult SolveIk(const IkRequest& request) {
   out.ok = out.pos_error < 0.01 && out.rot_error < 0.1 && out.clearance > request.margin - 1e-3 &&
            kin.grip.translation().z() > request.floor_z + request.tip_margin - 1e-3;
   return out;
+}
+
+}  // namespace
+
+IkResult SolveIk(const IkRequest& request) {
+  // a local solver: from the seed first, then from a fixed set of spread-out starts (the same
+  // every call, so the answer is deterministic) until one lands
+  IkResult best = SolveOnce(request, request.seed);
+  if (best.ok) return best;
+  const sim::PandaModel& model = sim::PandaModel::Get();
+  uint64_t lcg = 0x9E3779B97F4A7C15ull;
+  for (int restart = 0; restart < 8; ++restart) {
+    Vector7d start;
+    for (int i = 0; i < kArmDof; ++i) {
+      lcg = lcg * 6364136223846793005ull + 1442695040888963407ull;
+      const double u = static_cast<double>(lcg >> 11) / 9007199254740992.0;
+      start[i] = model.lower[i] + u * (model.upper[i] - model.lower[i]);
+    }
+    const IkResult r = SolveOnce(request, start);
+    if (r.ok) return r;
+    if (r.pos_error + r.rot_error < best.pos_error + best.rot_error) best = r;
+  }
+  return best;
 }
 
 }  // namespace hiroc::expert

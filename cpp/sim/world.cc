@@ -35,6 +35,7 @@ struct GeomInfo {
   int finger = -1;              // 0 / 1 for the two finger pads
   double friction = 1.0;
   dBodyID body = nullptr;
+  int index = 0;  // creation order: contacts are processed in this order, not ODE's list order
 };
 
 namespace {
@@ -184,6 +185,11 @@ World::World(const WorldConfig& config)
   dWorldSetQuickStepNumIterations(world_, config.solver_iterations);
   dWorldSetContactMaxCorrectingVel(world_, 0.5);
   dWorldSetContactSurfaceLayer(world_, 0.0005);
+  // ODE's default threading implementation is one process-wide object: worlds stepped from
+  // different threads would share it and crash, so each world gets its own
+  threading_ = dThreadingAllocateSelfThreadedImplementation();
+  dWorldSetStepThreadingImplementation(world_, dThreadingImplementationGetFunctions(threading_),
+                                       threading_);
   space_ = dSimpleSpaceCreate(nullptr);
   contacts_ = dJointGroupCreate(0);
 }
@@ -191,6 +197,8 @@ World::World(const WorldConfig& config)
 World::~World() {
   dJointGroupDestroy(contacts_);
   dSpaceDestroy(space_);
+  dWorldSetStepThreadingImplementation(world_, nullptr, nullptr);
+  dThreadingFreeImplementation(threading_);
   dWorldDestroy(world_);
 }
 
@@ -241,6 +249,7 @@ dGeomID World::AddShape(const Shape& shape, dBodyID body, const Isometry3d& fram
                          : category == kRobotBit ? kStaticBit | kObjectBit
                                                  : kStaticBit | kRobotBit | kObjectBit);
   info.body = body;
+  info.index = static_cast<int>(geom_infos_.size());
   geom_infos_.push_back(std::make_unique<GeomInfo>(info));
   dGeomSetData(g, geom_infos_.back().get());
   return g;
@@ -259,6 +268,7 @@ void World::AddGroundPlane(double z, double friction) {
   dGeomSetCollideBits(g, kRobotBit | kObjectBit);
   GeomInfo info;
   info.friction = friction;
+  info.index = static_cast<int>(geom_infos_.size());
   geom_infos_.push_back(std::make_unique<GeomInfo>(info));
   dGeomSetData(g, geom_infos_.back().get());
 }
@@ -509,7 +519,23 @@ void World::NearCallback(void* data, dGeomID a, dGeomID b) {
     dSpaceCollide2(a, b, data, &World::NearCallback);
     return;
   }
-  static_cast<World*>(data)->Collide(a, b);
+  static_cast<World*>(data)->candidates_.emplace_back(a, b);
+}
+
+void World::CollideAll() {
+  // ODE hands pairs over in the order of its space lists, which every geom move reshuffles;
+  // sorting them by creation order keeps contacts, and so the solver, a function of the state
+  candidates_.clear();
+  dSpaceCollide(space_, this, &World::NearCallback);
+  auto index = [](dGeomID g) { return static_cast<const GeomInfo*>(dGeomGetData(g))->index; };
+  for (auto& [a, b] : candidates_) {
+    if (index(a) > index(b)) std::swap(a, b);
+  }
+  std::sort(candidates_.begin(), candidates_.end(), [&](const auto& x, const auto& y) {
+    return std::make_pair(index(x.first), index(x.second)) <
+           std::make_pair(index(y.first), index(y.second));
+  });
+  for (const auto& [a, b] : candidates_) Collide(a, b);
 }
 
 void World::Collide(dGeomID a, dGeomID b) {
@@ -627,7 +653,7 @@ void World::Substep() {
     }
   }
   ClearContactFlags(false);
-  dSpaceCollide(space_, this, &World::NearCallback);
+  CollideAll();
   UpdateGrasp();
   dRandSetSeed(static_cast<unsigned long>(step_count_) * 131u + 7u);  // see dRandInt above
   dWorldQuickStep(world_, config_.timestep);
@@ -795,7 +821,7 @@ void World::ClearContactFlags(bool all) {
 void World::RefreshContacts() {
   ClearContactFlags(true);
   collide_sleeping_ = true;  // after a state load, rebuild every flag
-  dSpaceCollide(space_, this, &World::NearCallback);
+  CollideAll();
   collide_sleeping_ = false;
   dJointGroupEmpty(contacts_);
 }

@@ -8,6 +8,7 @@
 #include <Eigen/Geometry>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "cpp/sim/object_model.h"
@@ -70,7 +71,10 @@ class World {
   // non-finite or runaway body); the world must then be reset.
   bool Step(const double action[7]);
 
-  // ---- state: a flat float64 vector, bit-exact round trip ----
+  // ---- state: a flat float64 vector ----
+  // Restoring a state and stepping is bit-for-bit reproducible. Reading it straight back is
+  // exact except for body quaternions, which ODE renormalizes on the way in (≤ 2 ulp), so a run
+  // resumed mid-episode follows the original only to round-off.
   int StateSize() const;
   void GetState(double* out) const;
   void SetState(const double* in);
@@ -106,6 +110,7 @@ class World {
   void Substep();
   static void NearCallback(void* data, dGeomID a, dGeomID b);
   void Collide(dGeomID a, dGeomID b);
+  void CollideAll();
   void UpdateGrasp();
   void Attach(dBodyID body, int object);
   void Release();
@@ -120,7 +125,9 @@ class World {
   WorldConfig config_;
   const PandaModel& model_;
   dWorldID world_ = nullptr;
+  dThreadingImplementationID threading_ = nullptr;
   dSpaceID space_ = nullptr;
+  std::vector<std::pair<dGeomID, dGeomID>> candidates_;  // broad-phase pairs of one substep
   std::vector<dSpaceID> spaces_;  // per owner slot
   dJointGroupID contacts_ = nullptr;
   std::vector<std::unique_ptr<GeomInfo>> geom_infos_;

@@ -2,11 +2,14 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 foreach(name parallel_test action_tokenizer_test advantages_test ppo_loss_test task_spec_test
-             object_model_test)
+             object_model_test panda_test osc_test world_test task_env_test ik_test expert_test)
   add_executable(${name} ${name}.cc)
-  target_link_libraries(${name} PRIVATE hiroc_tokenize hiroc_rl hiroc_tasks hiroc_sim GTest::gtest_main)
+  target_link_libraries(${name} PRIVATE hiroc_tokenize hiroc_rl hiroc_expert hiroc_tasks hiroc_sim
+                        GTest::gtest_main)
   hiroc_target_options(${name})
   gtest_discover_tests(${name})
 endforeach()
-target_compile_definitions(task_spec_test PRIVATE
-  HIROC_BDDL_ROOT="${PROJECT_SOURCE_DIR}/python/hiroc/assets/libero/bddl")
+foreach(name task_spec_test task_env_test expert_test)
+  target_compile_definitions(${name} PRIVATE
+    HIROC_BDDL_ROOT="${PROJECT_SOURCE_DIR}/python/hiroc/assets/libero/bddl")
+endforeach()

@@ -1,0 +1,154 @@
+// The scripted expert solves pick-and-place tasks from sampled init states within the episode
+// limit, labels its steps with plan subgoals in order, and is deterministic without noise.
+#include "cpp/expert/expert.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <string>
+#include <tuple>
+#include <vector>
+
+namespace hiroc::expert {
+namespace {
+
+using tasks::LoadTask;
+using tasks::StepResult;
+using tasks::Suite;
+using tasks::TaskEnv;
+
+struct Episode {
+  bool success = false;
+  int steps = 0;
+  std::vector<int> labels;                // the expert's subgoal per step
+  std::vector<std::vector<double>> actions;
+  std::vector<double> final_state;
+};
+
+Episode RunExpert(TaskEnv* env, const std::vector<double>& init, const ExpertConfig& config) {
+  env->Reset(init);
+  ScriptedExpert expert(env, config);
+  expert.Reset();
+  Episode ep;
+  double action[7];
+  for (int s = 0; s < env->spec().max_steps; ++s) {
+    int subgoal = -1;
+    expert.Act(action, &subgoal);
+    for (double a : action) EXPECT_TRUE(std::isfinite(a));
+    ep.labels.push_back(subgoal);
+    ep.actions.emplace_back(action, action + 7);
+    const StepResult r = env->Step(action);
+    ep.steps = s + 1;
+    if (r.physics_error) break;
+    if (r.success) {
+      ep.success = true;
+      break;
+    }
+    if (r.truncated) break;
+  }
+  ep.final_state = env->GetState();
+  return ep;
+}
+
+class SolvesTask : public testing::TestWithParam<std::tuple<Suite, int>> {};
+
+TEST_P(SolvesTask, FromThreeSampledInitStates) {
+  const auto [suite, id] = GetParam();
+  TaskEnv env(LoadTask(HIROC_BDDL_ROOT, suite, id));
+  const int num_subgoals = static_cast<int>(env.spec().subgoals.size());
+  int solved = 0;
+  for (uint64_t seed : {11u, 12u, 13u}) {
+    const std::vector<double> init = env.SampleInitState(seed);
+    const Episode ep = RunExpert(&env, init, ExpertConfig{});
+    EXPECT_TRUE(ep.success) << env.spec().name << " seed " << seed << ": not solved in "
+                            << ep.steps << " steps, stopped at subgoal " << env.subgoal_index()
+                            << " of " << num_subgoals << ", expert at "
+                            << (ep.labels.empty() ? -1 : ep.labels.back());
+    EXPECT_LE(ep.steps, env.spec().max_steps);
+    solved += ep.success;
+    for (size_t i = 0; i < ep.labels.size(); ++i) {
+      EXPECT_GE(ep.labels[i], 0);
+      EXPECT_LE(ep.labels[i], num_subgoals);
+      if (i > 0) {
+        EXPECT_GE(ep.labels[i], ep.labels[i - 1]) << "label went back at step " << i;
+      }
+    }
+    // the tracker's completion steps are in plan order too
+    const std::vector<int>& done = env.subgoal_done_step();
+    for (size_t i = 1; i < done.size(); ++i) {
+      if (done[i] >= 0) {
+        EXPECT_GE(done[i - 1], 0);
+        EXPECT_GE(done[i], done[i - 1]);
+      }
+    }
+    std::printf("%s seed %llu: %s in %d steps\n", env.spec().name.c_str(),
+                static_cast<unsigned long long>(seed), ep.success ? "solved" : "FAILED", ep.steps);
+  }
+  EXPECT_EQ(solved, 3);
+}
+
+INSTANTIATE_TEST_SUITE_P(Libero, SolvesTask,
+                         testing::Values(std::make_tuple(Suite::kSpatial, 0),
+                                         std::make_tuple(Suite::kObject, 6)),
+                         [](const testing::TestParamInfo<SolvesTask::ParamType>& info) {
+                           return tasks::SuiteName(std::get<0>(info.param)) + "_" +
+                                  std::to_string(std::get<1>(info.param));
+                         });
+
+TEST(ScriptedExpert, NoiselessRunsAreBitIdentical) {
+  TaskEnv env(LoadTask(HIROC_BDDL_ROOT, Suite::kSpatial, 0));
+  const std::vector<double> init = env.SampleInitState(21);
+  ExpertConfig config;
+  config.action_noise = 0;
+  config.seed = 1;
+  const Episode a = RunExpert(&env, init, config);
+  config.seed = 2;  // the seed only feeds the noise
+  const Episode b = RunExpert(&env, init, config);
+  EXPECT_EQ(a.steps, b.steps);
+  EXPECT_EQ(a.labels, b.labels);
+  EXPECT_EQ(a.actions, b.actions);
+  EXPECT_EQ(a.final_state, b.final_state);
+}
+
+TEST(ScriptedExpert, NoiseChangesTheActions) {
+  TaskEnv env(LoadTask(HIROC_BDDL_ROOT, Suite::kSpatial, 0));
+  const std::vector<double> init = env.SampleInitState(21);
+  env.Reset(init);
+  double clean[7], noisy[7];
+  int sg = 0;
+  ScriptedExpert plain(&env, ExpertConfig{});
+  plain.Act(clean, &sg);
+  ExpertConfig config;
+  config.action_noise = 0.2;
+  config.seed = 3;
+  ScriptedExpert jitter(&env, config);
+  jitter.Act(noisy, &sg);
+  EXPECT_EQ(sg, 0);
+  bool differs = false;
+  for (int i = 0; i < 6; ++i) differs = differs || clean[i] != noisy[i];
+  EXPECT_TRUE(differs);
+  EXPECT_EQ(clean[6], noisy[6]);
+}
+
+TEST(ScriptedExpert, FinishedPlanHoldsWithTheGripperOpen) {
+  TaskEnv env(LoadTask(HIROC_BDDL_ROOT, Suite::kSpatial, 0));
+  const std::vector<double> init = env.SampleInitState(11);
+  env.Reset(init);
+  ScriptedExpert expert(&env, ExpertConfig{});
+  double action[7];
+  int sg = 0;
+  bool more = true;
+  int steps = 0;
+  for (; steps < 400 && more; ++steps) {
+    more = expert.Act(action, &sg);
+    if (more) env.Step(action);
+  }
+  ASSERT_FALSE(more) << "the plan never finished";
+  EXPECT_EQ(sg, static_cast<int>(env.spec().subgoals.size()));
+  for (int i = 0; i < 6; ++i) EXPECT_EQ(action[i], 0.0);
+  EXPECT_EQ(action[6], -1.0);
+}
+
+}  // namespace
+}  // namespace hiroc::expert
