@@ -145,6 +145,18 @@ double ScriptedExpert::Clearance(const tasks::Subgoal& g) const {
   return 0.22;  // clears the cabinet (0.22), basket rim (0.15) and the stove
 }
 
+Vector3d ScriptedExpert::Entry(const std::string& object, const std::string& target) const {
+  // a region under a roof (the microwave's cavity) is entered sideways through its open front
+  const std::string suffix = "heating_region";
+  if (target.size() < suffix.size() ||
+      target.compare(target.size() - suffix.size(), suffix.size(), suffix) != 0) {
+    return Vector3d::Zero();
+  }
+  (void)object;
+  const tasks::SiteRef& site = env_->Site(target);
+  return env_->world().PartPose(site.object, 0).linear() * Vector3d::UnitY();
+}
+
 void ScriptedExpert::TargetSurface(const tasks::Subgoal& g, Vector3d* center,
                                    double* surface) const {
   const sim::World& w = env_->world();
@@ -191,7 +203,14 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   const Isometry3d pose = w.ObjectPose(object);
   const sim::ObjectModel& m = *w.object(object).model;
   if (m.grasps.empty()) throw std::logic_error(m.category + " has no grasp");
-  // best grasp: reachable, the hand's footprint clear of its neighbours, least rotation
+  // best grasp: reachable, the hand's footprint clear of its neighbours, least rotation; for a
+  // sideways insertion, the grasp at the back of the object so it goes in ahead of the hand
+  Vector3d entry = Vector3d::Zero();
+  for (const tasks::Subgoal& later : env_->spec().subgoals) {
+    if (later.kind == SubgoalKind::kPlace && later.object == g.object) {
+      entry = Entry(later.object, later.target);
+    }
+  }
   const Matrix3d now = w.EefRot();
   double best = std::numeric_limits<double>::infinity();
   Vector3d point;
@@ -211,7 +230,8 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
       const Matrix3d r = TopDown(AngleAxisd(t, Vector3d::UnitZ()) * axis, now);
       const double clear = HandClearance(p, r, object);
       const double cost = Angle(r, now) * 0.3 + (p - w.EefPos()).head<2>().norm() +
-                          50 * std::max(0.0, 0.02 - clear);
+                          50 * std::max(0.0, 0.02 - clear) +
+                          20 * (p - pose.translation()).dot(entry);
       if (cost >= best) continue;
       const bool ok = Reachable(p, r) && Reachable(p + Vector3d(0, 0, kPreGrasp), r);
       const double total = cost + (ok ? 0 : 100);
@@ -271,6 +291,17 @@ void ScriptedExpert::PlanMoveTo(const tasks::Subgoal& g) {
   const double z = std::max({w.EefPos().z(), env_->table_z() + Clearance(g), top + 0.04 + hang});
   const Vector3d offset = pose.translation() - w.EefPos();
   Add(Vector3d(w.EefPos().x(), w.EefPos().y(), z), w.EefRot(), 1, 0.02, 30);
+  const Vector3d entry = Entry(g.object, g.target);
+  if (entry.squaredNorm() > 0) {
+    // line up in front of the opening with the object's underside just above the floor
+    const Vector3d front = center - 0.2 * entry - offset;
+    const double low = surface + 0.012 - (pose.translation().z() + w.object(object).model->bottom_z) +
+                       w.EefPos().z();
+    Add(Vector3d(front.x(), front.y(), z), w.EefRot(), 1, 0.015, 80);
+    Add(Vector3d(front.x(), front.y(), low), w.EefRot(), 1, 0.008, 60);
+    queue_.back().speed = 0.6;
+    return;
+  }
   Add(Vector3d(center.x() - offset.x(), center.y() - offset.y(), z), w.EefRot(), 1, 0.01, 80);
 }
 
@@ -284,6 +315,23 @@ void ScriptedExpert::PlanPlace(const tasks::Subgoal& g) {
   const double bottom = pose.translation().z() + w.object(object).model->bottom_z;
   const double lower = surface + 0.015 - bottom;  // eef displacement that puts it 1.5 cm above
   const Vector3d offset = pose.translation() - w.EefPos();
+  const Vector3d entry = Entry(g.object, g.target);
+  if (entry.squaredNorm() > 0) {
+    // slide in (stopping short of the back so the hand stays outside), set down, back out
+    const Vector3d in = center - 0.04 * entry - offset;
+    Add(Vector3d(in.x(), in.y(), w.EefPos().z()), w.EefRot(), 1, 0.008, 60);
+    queue_.back().speed = 0.5;
+    Waypoint open;
+    open.pos = queue_.back().pos;
+    open.rot = w.EefRot();
+    open.gripper = -1;
+    open.tol = 1;
+    open.min_steps = open.max_steps = 6;
+    queue_.push_back(open);
+    Add(open.pos - 0.18 * entry, w.EefRot(), -1, 0.015, 40);
+    Add(open.pos - 0.18 * entry + Vector3d(0, 0, 0.12), w.EefRot(), -1, 0.02, 30);
+    return;
+  }
   Vector3d down(center.x() - offset.x(), center.y() - offset.y(), w.EefPos().z() + lower);
   Add(down, w.EefRot(), 1, 0.008, 50);
   queue_.back().speed = 0.5;

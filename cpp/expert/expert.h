@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <deque>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "cpp/tasks/task_env.h"
@@ -58,6 +59,8 @@ class ScriptedExpert {
   // Where the held object's bottom must go for the target (object, site) and the target centre.
   void TargetSurface(const tasks::Subgoal& g, Eigen::Vector3d* center, double* surface) const;
   double Clearance(const tasks::Subgoal& g) const;  // carry height above the table
+  // Unit direction an object enters `target` along (zero: from above).
+  Eigen::Vector3d Entry(const std::string& object, const std::string& target) const;
 
   tasks::TaskEnv* env_;
   ExpertConfig config_;
