@@ -29,8 +29,9 @@ if(HIROC_BUILD_PYTHON)
     bindings/module.cc
     bindings/tokenize.cc
     bindings/rl.cc
-    bindings/tasks.cc)
-  target_link_libraries(_core PRIVATE hiroc_tokenize hiroc_rl hiroc_tasks)
+    bindings/tasks.cc
+    bindings/sim.cc)
+  target_link_libraries(_core PRIVATE hiroc_tokenize hiroc_rl hiroc_tasks hiroc_expert)
   hiroc_target_options(_core)
   install(TARGETS _core DESTINATION hiroc)
 endif()

@@ -10,6 +10,7 @@ namespace hiroc {
 void InitTokenize(py::module_& m);
 void InitRl(py::module_& m);
 void InitTasks(py::module_& m);
+void InitSim(py::module_& m);
 }  // namespace hiroc
 
 PYBIND11_MODULE(_core, m) {
@@ -19,4 +20,5 @@ PYBIND11_MODULE(_core, m) {
   hiroc::InitTokenize(m);
   hiroc::InitRl(m);
   hiroc::InitTasks(m);
+  hiroc::InitSim(m);
 }

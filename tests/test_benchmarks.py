@@ -19,3 +19,16 @@ def test_kernel_benchmark_quick_runs():
     )
     assert "hiroc fused C++ fwd+bwd" in res.stdout
     assert "tokenizer" in res.stdout and "memcpy" in res.stdout
+
+
+@pytest.mark.slow
+def test_sim_benchmark_quick_runs():
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "sim.py"), "--quick"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "random steps/s" in res.stdout and "machine:" in res.stdout
+    for suite in ("spatial", "object", "goal", "long"):
+        assert suite in res.stdout

@@ -712,7 +712,8 @@ bool World::Step(const double action[7]) {
 
 // ---- state ----
 // layout: step, gripper c (2), gripper sign, goal orientation (9), posture (7), grasp body index,
-// grasp count, weld-time hand and object poses (14), then 13 values per dynamic body.
+// grasp count, weld-time hand and object poses (14), then 15 values per dynamic body (pos,
+// quat, linear and angular velocity, awake flag, rest counter).
 namespace {
 constexpr int kHeader = 1 + 2 + 1 + 9 + 7 + 2 + 14;
 }
@@ -770,6 +771,10 @@ void World::SetState(const double* in) {
     dBodySetPosition(body, v[0], v[1], v[2]);
     dQuaternion q = {v[3], v[4], v[5], v[6]};
     dBodySetQuaternion(body, q);
+    // dBodySetQuaternion renormalizes, which is not idempotent in floating point: put the saved
+    // bits back (ODE hands out pointers to the body's own q and R) so a round trip is exact
+    std::memcpy(const_cast<dReal*>(dBodyGetQuaternion(body)), q, sizeof(q));
+    dQtoR(q, const_cast<dReal*>(dBodyGetRotation(body)));
   };
   if (grasp_index >= 0) {
     // re-weld from the poses it was welded at, so the joint holds the same relative offset

@@ -71,10 +71,8 @@ class World {
   // non-finite or runaway body); the world must then be reset.
   bool Step(const double action[7]);
 
-  // ---- state: a flat float64 vector ----
-  // Restoring a state and stepping is bit-for-bit reproducible. Reading it straight back is
-  // exact except for body quaternions, which ODE renormalizes on the way in (≤ 2 ulp), so a run
-  // resumed mid-episode follows the original only to round-off.
+  // ---- state: a flat float64 vector; SetState then GetState is exact, and a restored state
+  // steps exactly as the original did ----
   int StateSize() const;
   void GetState(double* out) const;
   void SetState(const double* in);

@@ -6,7 +6,9 @@ import argparse
 import json
 import platform
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -48,6 +50,107 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextmanager
+def _progress(total: int, unit: str) -> Iterator[Callable[[int], None]]:
+    """A tqdm bar on stderr (shown on a terminal) whose update is safe from worker threads."""
+    from tqdm import tqdm
+
+    lock = threading.Lock()
+    with tqdm(total=total, unit=unit, disable=None, file=sys.stderr, dynamic_ncols=True) as bar:
+
+        def update(n: int) -> None:
+            with lock:
+                bar.update(n)
+
+        yield update
+
+
+def _cmd_expert(args: argparse.Namespace) -> int:
+    """Run the scripted expert on the first TRIALS fixed init states of each task of a suite (or
+    of one task) and print, per task, its success rate, mean episode length and mean number of
+    subgoals completed, then the suite total. Episodes run in C++ in parallel threads."""
+    from hiroc import _core
+    from hiroc.sim import evaluate_expert
+    from hiroc.tasks import get_task, normalize_suite
+    from hiroc.utils.io import atomic_write_json
+
+    suite = normalize_suite(args.suite)
+    if args.task is None:
+        task_ids = list(range(_core.TASKS_PER_SUITE))
+    else:
+        task_ids = [get_task(suite, args.task).task_id]
+    with _progress(len(task_ids) * args.trials, "episode") as progress:
+        report = evaluate_expert(
+            suite,
+            task_ids,
+            trials=args.trials,
+            action_noise=args.noise,
+            seed=args.seed,
+            workers=args.workers,
+            progress=progress,
+        )
+    width = 60
+
+    def row(task: str, text: str, success: str, rate: str, steps: str, subgoals: str) -> str:
+        text = text if len(text) <= width else text[: width - 3] + "..."
+        return f"{task:>4}  {text:<{width}}  {success:>9}  {rate:>6}  {steps:>6}  {subgoals:>9}"
+
+    print(f"scripted expert, suite {suite}: {args.trials} trial(s) per task, noise {args.noise}")
+    print(row("task", "instruction", "success", "rate", "steps", "subgoals"))
+    for t in report.tasks:
+        print(
+            row(
+                str(t.task_id),
+                t.language,
+                f"{t.successes}/{t.trials}",
+                f"{100 * t.success_rate:.1f}%",
+                f"{t.mean_steps:.1f}",
+                f"{t.mean_subgoals_completed:.2f}/{t.num_subgoals}",
+            )
+        )
+    total = report.total
+    print(
+        row(
+            "all",
+            "",
+            f"{total['successes']}/{total['trials']}",
+            f"{100 * total['success_rate']:.1f}%",
+            f"{total['mean_steps']:.1f}",
+            f"{total['mean_subgoals_completed']:.2f}",
+        )
+    )
+    if total["physics_errors"]:
+        print(f"physics faults: {total['physics_errors']} episode(s) truncated", file=sys.stderr)
+    if args.json:
+        atomic_write_json(args.json, report.to_dict())
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _cmd_sim_init_states(args: argparse.Namespace) -> int:
+    """Regenerate the fixed init states (NUM per task, deterministic in SEED) and write them
+    atomically to hiroc/assets/init_states/<suite>.npz. Run after any change to the simulator:
+    loading refuses files whose state size no longer matches."""
+    from hiroc import _core
+    from hiroc.sim import write_init_states
+    from hiroc.tasks import SUITES, normalize_suite
+
+    # an unknown suite fails here, before the bar appears
+    suites = SUITES if args.suite is None else (normalize_suite(args.suite),)
+    with _progress(len(suites) * _core.TASKS_PER_SUITE * args.num, "state") as progress:
+        paths = write_init_states(
+            args.suite,
+            args.num,
+            args.seed,
+            workers=args.workers,
+            out_dir=args.out,
+            progress=progress,
+        )
+    for path in paths:
+        print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     import hiroc
 
@@ -77,6 +180,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--subgoals", action="store_true", help="also print each task's subgoal plan")
     p.add_argument("--json", action="store_true", help="print every field as JSON")
     p.set_defaults(func=_cmd_tasks)
+
+    p = sub.add_parser(
+        "expert",
+        help="evaluate the scripted expert on the fixed init states",
+        description=_cmd_expert.__doc__,
+    )
+    p.add_argument("--suite", required=True, help="spatial, object, goal or long")
+    p.add_argument("--task", type=int, help="only this task id (0..9; default: all ten)")
+    p.add_argument("--trials", type=int, default=50, help="init states per task (default 50)")
+    p.add_argument(
+        "--noise", type=float, default=0.0, help="std of the expert's action noise (default 0)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the action noise (default 0)")
+    p.add_argument("--workers", type=int, help="threads (default: the core's thread count)")
+    p.add_argument("--json", metavar="PATH", help="also write every episode's result here")
+    p.set_defaults(func=_cmd_expert)
+
+    p = sub.add_parser(
+        "sim",
+        help="simulator maintenance (init-states)",
+        description="Simulator maintenance. Run 'hiroc sim COMMAND --help' for one command.",
+    )
+    sim_parser = p
+    p.set_defaults(func=lambda _: sim_parser.print_help())
+    sim = p.add_subparsers(dest="sim_command", metavar="COMMAND")
+    q = sim.add_parser(
+        "init-states",
+        help="regenerate the fixed init states of one suite or all four",
+        description=_cmd_sim_init_states.__doc__,
+    )
+    q.add_argument("--suite", help="spatial, object, goal or long (default: all four)")
+    q.add_argument("--num", type=int, default=50, help="init states per task (default 50)")
+    q.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    q.add_argument("--workers", type=int, help="threads (default: the core's thread count)")
+    q.add_argument("--out", metavar="DIR", help="write here instead of the package's assets")
+    q.set_defaults(func=_cmd_sim_init_states)
     return parser
 
 
@@ -86,13 +225,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    command = " ".join(c for c in (args.command, getattr(args, "sim_command", None)) if c)
     try:
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError) as e:
-        print(f"hiroc {args.command}: error: {e}", file=sys.stderr)
+        print(f"hiroc {command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"hiroc {args.command}: interrupted", file=sys.stderr)
+        print(f"hiroc {command}: interrupted", file=sys.stderr)
         return 130
 
 

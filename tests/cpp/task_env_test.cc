@@ -81,15 +81,11 @@ TEST_P(EveryTask, SamplesSettledDeterministicInitStates) {
   EXPECT_EQ(env.episode_step(), 0);
   for (int d : env.subgoal_done_step()) EXPECT_EQ(d, -1) << spec.name;
 
-  // state round trip: exact up to ODE renormalizing the body quaternions (world.h)
+  // state round trip
   const std::vector<double> full = env.GetState();
   ASSERT_EQ(static_cast<int>(full.size()), env.StateSize());
   env.SetState(full);
-  const std::vector<double> back = env.GetState();
-  ASSERT_EQ(back.size(), full.size());
-  for (size_t i = 0; i < full.size(); ++i) {
-    EXPECT_NEAR(back[i], full[i], 1e-15) << spec.name << " [" << i << "]";
-  }
+  EXPECT_EQ(StateDiff(env.GetState(), full), "") << spec.name;
   EXPECT_FALSE(env.Success()) << spec.name;
   EXPECT_THROW(env.SetState(std::vector<double>(3, 0.0)), std::invalid_argument);
   EXPECT_THROW(env.Reset(full), std::invalid_argument);  // a full state is not a world state
@@ -141,12 +137,9 @@ TEST(TaskEnv, StateRoundTripReplaysExactly) {
   const auto second = run();
   ASSERT_EQ(first.size(), second.size());
   for (size_t i = 0; i < first.size(); ++i) {
-    // replays from one restored state agree exactly, and with the original run to round-off
-    // (against the original run only to round-off: ODE renormalizes restored quaternions)
+    // replays from one restored state repeat the original run exactly
     EXPECT_EQ(StateDiff(first[i], second[i]), "") << "step " << i;
-    for (size_t k = 0; k < first[i].size(); ++k) {
-      ASSERT_NEAR(first[i][k], original[i][k], 1e-8) << "step " << i << " [" << k << "]";
-    }
+    EXPECT_EQ(StateDiff(first[i], original[i]), "") << "step " << i;
   }
 }
 

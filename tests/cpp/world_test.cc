@@ -139,27 +139,23 @@ std::unique_ptr<World> MovingWorld() {
   return world;
 }
 
-TEST(World, StateRoundTripIsCloseAndRestoredRunsAgree) {
+TEST(World, StateRoundTripIsExactAndRestoredRunsRepeatTheOriginal) {
   const auto world = MovingWorld();
   const std::vector<double> saved = State(*world);
   const Trajectory original = RunFixedActions(world.get(), 1);
   EXPECT_NE(StateDiff(original.states.back(), saved), "");  // the run moved something
   world->SetState(saved.data());
   const std::vector<double> restored = State(*world);
-  ASSERT_EQ(restored.size(), saved.size());
-  for (size_t i = 0; i < saved.size(); ++i) {
-    EXPECT_NEAR(restored[i], saved[i], 1e-15) << "entry " << i;
-  }
+  EXPECT_EQ(StateDiff(restored, saved), "");
   EXPECT_EQ(world->step_count(), 5);
   const Trajectory a = RunFixedActions(world.get(), 1);
   world->SetState(saved.data());
   const Trajectory b = RunFixedActions(world.get(), 1);
   for (size_t i = 0; i < a.eef.size(); ++i) {
-    // two replays from the same restored state agree exactly ...
+    // replays from the restored state repeat the original run bit for bit
     EXPECT_EQ(a.eef[i], b.eef[i]) << "step " << i;
     EXPECT_EQ(StateDiff(a.states[i], b.states[i]), "") << "step " << i;
-    // ... and follow the original run to round-off
-    EXPECT_LT((a.eef[i] - original.eef[i]).norm(), 1e-9) << "step " << i;
+    EXPECT_EQ(StateDiff(a.states[i], original.states[i]), "") << "step " << i;
   }
 }
 

@@ -1,0 +1,136 @@
+"""Simulator benchmark: 20 Hz control steps per second of the ODE world, one thread, per suite.
+
+    python benchmarks/sim.py            # every task's scene, about a minute
+    python benchmarks/sim.py --quick    # two scenes per suite, a smoke run
+
+"random": actions uniform in [-1, 1] (gripper included), a reset to the next fixed init state at
+every episode end, stepped through the C++ TaskEnv from a tight loop (physics, predicates and the
+subgoal tracker; the call costs a few microseconds). "expert": whole scripted-expert episodes run
+in C++ (its planning and NLopt IK included). "World.step": the Python API, observations included.
+Targets (issue 3) are for "random": spatial >= 1000 steps/s, long >= 500; object and goal are
+reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import numpy as np
+
+import hiroc
+from hiroc import _core
+from hiroc.sim import ScriptedExpert, World, run_expert_episode
+from hiroc.tasks import BDDL_ROOT, SUITES
+
+TARGETS = {"spatial": 1000.0, "long": 500.0}
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, numpy {np.__version__}, hiroc {hiroc.__version__}"
+
+
+def random_rate(suite: str, task_id: int, steps: int) -> float:
+    """Steps per second of the C++ env under random actions, resets included."""
+    world = World(suite, task_id)  # for its init states
+    env = _core.TaskEnv(suite, task_id, str(BDDL_ROOT))
+    actions = np.random.default_rng(task_id).uniform(-1, 1, (steps, 7))
+    episode = 0
+    env.reset(world.init_state(episode))
+    t0 = time.perf_counter()
+    for a in actions:
+        success, truncated, _, _ = env.step(a)
+        if success or truncated:
+            episode = (episode + 1) % world.num_init_states
+            env.reset(world.init_state(episode))
+    return steps / (time.perf_counter() - t0)
+
+
+def expert_rate(suite: str, task_id: int, episodes: int) -> tuple[float, int]:
+    """Steps per second of whole expert episodes in C++, and their successes."""
+    world = World(suite, task_id)
+    expert = ScriptedExpert(world)
+    steps, successes = 0, 0
+    t0 = time.perf_counter()
+    for i in range(episodes):
+        r = run_expert_episode(world, expert, init_state=i)
+        steps += r.steps
+        successes += r.success
+    return steps / (time.perf_counter() - t0), successes
+
+
+def world_rate(suite: str, task_id: int, steps: int) -> float:
+    """Steps per second of World.step (validation and observation dicts included)."""
+    world = World(suite, task_id)
+    actions = np.random.default_rng(task_id).uniform(-1, 1, (steps, 7))
+    episode = 0
+    world.reset(init_state=episode)
+    t0 = time.perf_counter()
+    for a in actions:
+        _, info = world.step(a)
+        if info.done:
+            episode = (episode + 1) % world.num_init_states
+            world.reset(init_state=episode)
+    return steps / (time.perf_counter() - t0)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="two scenes per suite, few steps")
+    parser.add_argument("--json", help="also write the results here")
+    args = parser.parse_args()
+    task_ids, steps, episodes = ([0, 5], 300, 1) if args.quick else (list(range(10)), 2000, 2)
+    print(f"machine: {machine()}")
+    print(
+        f"single thread; {len(task_ids)} scene(s) per suite, {steps} random steps and "
+        f"{episodes} expert episode(s) each\n"
+    )
+    header = (
+        f"{'suite':<8} {'random steps/s':>15} {'expert steps/s':>15} {'World.step/s':>13} "
+        f"{'expert ok':>10} {'target':>7} {'ratio':>7}"
+    )
+    print(header)
+    print("-" * len(header))
+    rows = []
+    for suite in SUITES:
+        rand = float(np.mean([random_rate(suite, t, steps) for t in task_ids]))
+        expert = [expert_rate(suite, t, episodes) for t in task_ids]
+        wrapped = float(np.mean([world_rate(suite, t, steps // 2) for t in task_ids]))
+        exp_rate = float(np.mean([e[0] for e in expert]))
+        ok = sum(e[1] for e in expert)
+        target = TARGETS.get(suite)
+        shown = (f"{target:.0f}", f"{rand / target:.2f}x") if target else ("-", "-")
+        success = f"{ok}/{episodes * len(task_ids)}"
+        print(
+            f"{suite:<8} {rand:>15.0f} {exp_rate:>15.0f} {wrapped:>13.0f} {success:>10} "
+            f"{shown[0]:>7} {shown[1]:>7}"
+        )
+        rows.append(
+            {
+                "suite": suite,
+                "random_steps_per_s": rand,
+                "expert_steps_per_s": exp_rate,
+                "world_step_per_s": wrapped,
+                "expert_successes": ok,
+                "expert_episodes": episodes * len(task_ids),
+                "target": target,
+                "ratio": rand / target if target else None,
+            }
+        )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"rows": rows, "machine": machine(), "quick": args.quick}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,226 @@
+// Binds cpp/tasks/task_env and cpp/expert: one LIBERO task in the ODE world (init-state sampling,
+// reset, step, full state, observations), the scripted expert, and a whole expert episode run in
+// C++. Arrays are checked here (shape, finiteness); steps and episodes run with the GIL released.
+#include <pybind11/stl.h>
+
+#include <cmath>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "bindings/array.h"
+#include "cpp/expert/expert.h"
+#include "cpp/tasks/task_env.h"
+
+namespace py = pybind11;
+
+namespace hiroc {
+namespace {
+
+using bind::CArray;
+using tasks::StepResult;
+using tasks::TaskEnv;
+
+std::string ShapeString(const py::array& a) {
+  std::string s = "(";
+  for (py::ssize_t d = 0; d < a.ndim(); ++d) {
+    s += std::to_string(a.shape(d)) + (a.ndim() == 1 ? "," : d + 1 < a.ndim() ? ", " : "");
+  }
+  return s + ")";
+}
+
+// `a` must be 1-D with `size` finite values; otherwise a ValueError naming the problem.
+void CheckVector(const CArray<double>& a, py::ssize_t size, const std::string& what) {
+  if (a.ndim() != 1 || a.shape(0) != size) {
+    throw py::value_error(what + " must have shape (" + std::to_string(size) + ",), got " +
+                          ShapeString(a));
+  }
+  const double* p = a.data();
+  for (py::ssize_t i = 0; i < size; ++i) {
+    if (!std::isfinite(p[i])) {
+      throw py::value_error(what + "[" + std::to_string(i) + "] is " +
+                            (std::isnan(p[i]) ? "NaN" : "inf") + "; every value must be finite");
+    }
+  }
+}
+
+// Hands the vector's buffer to NumPy without a copy; the capsule frees it with the array.
+py::array_t<double> OwnedArray(std::vector<double> v) {
+  auto* heap = new std::vector<double>(std::move(v));
+  py::capsule owner(heap, [](void* p) { delete static_cast<std::vector<double>*>(p); });
+  return py::array_t<double>(static_cast<py::ssize_t>(heap->size()), heap->data(), owner);
+}
+
+template <typename Vec>
+py::array_t<double> VectorArray(const Vec& v) {
+  py::array_t<double> out(static_cast<py::ssize_t>(v.size()));
+  for (py::ssize_t i = 0; i < out.size(); ++i) out.mutable_data()[i] = v[i];
+  return out;
+}
+
+py::tuple StepTuple(const StepResult& r) {
+  return py::make_tuple(r.success, r.truncated, r.physics_error, r.subgoal_index);
+}
+
+// The expert together with the env it drives, so an episode can refuse a mismatched pair (the
+// C++ expert keeps its env pointer private).
+struct BoundExpert {
+  BoundExpert(TaskEnv* e, const expert::ExpertConfig& config) : env(e), expert(e, config) {}
+  TaskEnv* env;
+  expert::ScriptedExpert expert;
+};
+
+// Every observation the policy side reads, as fresh float64 arrays.
+py::dict Observe(const TaskEnv& env) {
+  const sim::World& w = env.world();
+  py::dict obs;
+  obs["eef_pos"] = VectorArray(w.EefPos());
+  // axis * angle with the angle in [0, pi], as robosuite's quat2axisangle of a w >= 0 quaternion
+  const Eigen::AngleAxisd aa(w.EefRot());
+  obs["eef_axis_angle"] = VectorArray(Eigen::Vector3d(aa.angle() * aa.axis()));
+  obs["gripper_qpos"] = VectorArray(Eigen::Vector2d(w.finger_q(0), w.finger_q(1)));
+  obs["joint_pos"] = VectorArray(w.arm_q());
+  py::array_t<double> poses({static_cast<py::ssize_t>(w.num_objects()), py::ssize_t{7}});
+  double* p = poses.mutable_data();
+  for (int i = 0; i < w.num_objects(); ++i, p += 7) {
+    const Eigen::Isometry3d pose = w.ObjectPose(i);
+    Eigen::Quaterniond q(pose.linear());
+    if (q.w() < 0) q.coeffs() *= -1;  // one of the two signs: w >= 0
+    p[0] = pose.translation().x();
+    p[1] = pose.translation().y();
+    p[2] = pose.translation().z();
+    p[3] = q.w();
+    p[4] = q.x();
+    p[5] = q.y();
+    p[6] = q.z();
+  }
+  obs["object_poses"] = poses;
+  return obs;
+}
+
+}  // namespace
+
+void InitSim(py::module_& m) {
+  py::class_<TaskEnv>(m, "TaskEnv")
+      .def(py::init([](const std::string& suite, int task_id, const std::string& bddl_root) {
+             return std::make_unique<TaskEnv>(
+                 tasks::LoadTask(bddl_root, tasks::ParseSuite(suite), task_id));
+           }),
+           py::arg("suite"), py::arg("task_id"), py::arg("bddl_root"))
+      .def_property_readonly("state_size", &TaskEnv::StateSize)
+      .def_property_readonly("init_state_size",
+                             [](const TaskEnv& e) { return e.world().StateSize(); })
+      .def_property_readonly("max_steps", [](const TaskEnv& e) { return e.spec().max_steps; })
+      .def_property_readonly("object_names",
+                             [](const TaskEnv& e) {
+                               std::vector<std::string> names;
+                               for (int i = 0; i < e.world().num_objects(); ++i) {
+                                 names.push_back(e.world().object(i).name);
+                               }
+                               return names;
+                             })
+      .def_property_readonly("table_z", &TaskEnv::table_z)
+      .def_property_readonly("robot_base",
+                             [](const TaskEnv& e) { return VectorArray(e.world().robot_base()); })
+      .def_property_readonly("episode_step", &TaskEnv::episode_step)
+      .def_property_readonly("subgoal_done_steps", &TaskEnv::subgoal_done_step)
+      .def(
+          "sample_init_state",
+          [](TaskEnv& e, uint64_t seed) {
+            std::vector<double> state;
+            {
+              py::gil_scoped_release release;
+              state = e.SampleInitState(seed);
+            }
+            return OwnedArray(std::move(state));
+          },
+          py::arg("seed"))
+      .def(
+          "reset",
+          [](TaskEnv& e, CArray<double> init_state) {
+            CheckVector(init_state, e.world().StateSize(), "init_state");
+            const std::vector<double> s(init_state.data(), init_state.data() + init_state.size());
+            py::gil_scoped_release release;
+            e.Reset(s);
+          },
+          py::arg("init_state").noconvert())
+      .def(
+          "step",
+          [](TaskEnv& e, CArray<double> action) {
+            CheckVector(action, 7, "action");
+            StepResult r;
+            {
+              py::gil_scoped_release release;
+              r = e.Step(action.data());
+            }
+            return StepTuple(r);
+          },
+          py::arg("action").noconvert())
+      .def("get_state", [](const TaskEnv& e) { return OwnedArray(e.GetState()); })
+      .def(
+          "set_state",
+          [](TaskEnv& e, CArray<double> state) {
+            CheckVector(state, e.StateSize(), "state");
+            e.SetState(std::vector<double>(state.data(), state.data() + state.size()));
+          },
+          py::arg("state").noconvert())
+      .def("observe", &Observe);
+
+  py::class_<BoundExpert>(m, "ScriptedExpert")
+      .def(py::init([](TaskEnv& env, double action_noise, uint64_t seed) {
+             if (!(action_noise >= 0) || !std::isfinite(action_noise)) {
+               throw py::value_error("action_noise must be a finite value >= 0, got " +
+                                     std::to_string(action_noise));
+             }
+             expert::ExpertConfig config;
+             config.action_noise = action_noise;
+             config.seed = seed;
+             return std::make_unique<BoundExpert>(&env, config);
+           }),
+           py::arg("env"), py::arg("action_noise") = 0.0, py::arg("seed") = 0,
+           py::keep_alive<1, 2>())  // the expert keeps its env alive
+      .def("reset", [](BoundExpert& b) { b.expert.Reset(); })
+      .def("act", [](BoundExpert& b) {
+        std::vector<double> action(7);
+        int subgoal = 0;
+        bool active;
+        {
+          py::gil_scoped_release release;  // planning a subgoal runs NLopt IK
+          active = b.expert.Act(action.data(), &subgoal);
+        }
+        return py::make_tuple(OwnedArray(std::move(action)), subgoal, active);
+      });
+
+  m.def(
+      "run_expert_episode",
+      [](TaskEnv& env, BoundExpert& bound, CArray<double> init_state) {
+        if (bound.env != &env) throw py::value_error("the expert was built for another env");
+        CheckVector(init_state, env.world().StateSize(), "init_state");
+        const std::vector<double> s(init_state.data(), init_state.data() + init_state.size());
+        StepResult r;
+        int steps = 0;
+        {
+          // the whole episode in C++: the calling thread holds no Python state until it ends
+          py::gil_scoped_release release;
+          env.Reset(s);
+          bound.expert.Reset();
+          double action[7];
+          int subgoal;
+          do {
+            bound.expert.Act(action, &subgoal);
+            r = env.Step(action);
+            ++steps;
+          } while (!r.success && !r.truncated);
+        }
+        py::dict out;
+        out["success"] = r.success;
+        out["steps"] = steps;
+        out["physics_error"] = r.physics_error;
+        out["subgoal_done_steps"] = env.subgoal_done_step();
+        return out;
+      },
+      py::arg("env"), py::arg("expert"), py::arg("init_state").noconvert());
+}
+
+}  // namespace hiroc

@@ -1,0 +1,46 @@
+"""The simulator: LIBERO's 40 tasks in an ODE world, the scripted expert and the fixed init states.
+
+    >>> from hiroc.sim import World
+    >>> world = World("spatial", 0)
+    >>> obs = world.reset(init_state=0)                # one of the 50 fixed init states
+    >>> obs, info = world.step([0, 0, -1, 0, 0, 0, -1])  # 7-dim OSC_POSE delta + gripper
+    >>> info.subgoal
+    'approach the black bowl'
+
+`hiroc expert --suite S` evaluates the scripted expert; `hiroc sim init-states` regenerates the
+fixed init states (`hiroc/assets/init_states/<suite>.npz`) after a change to the simulator.
+"""
+
+from hiroc.sim.evaluate import SuiteReport, TaskReport, evaluate_expert
+from hiroc.sim.init_states import (
+    NUM_INIT_STATES,
+    generate_init_states,
+    init_state,
+    load_init_states,
+    write_init_states,
+)
+from hiroc.sim.world import (
+    EpisodeResult,
+    Observation,
+    ScriptedExpert,
+    StepInfo,
+    World,
+    run_expert_episode,
+)
+
+__all__ = [
+    "NUM_INIT_STATES",
+    "EpisodeResult",
+    "Observation",
+    "ScriptedExpert",
+    "StepInfo",
+    "SuiteReport",
+    "TaskReport",
+    "World",
+    "evaluate_expert",
+    "generate_init_states",
+    "init_state",
+    "load_init_states",
+    "run_expert_episode",
+    "write_init_states",
+]
