@@ -75,66 +75,75 @@ bool ScriptedExpert::Reachable(const Vector3d& pos, const Matrix3d& rot) const {
 
 namespace {
 
-// Plan-view rectangle: centre, unit axis of its first side, half sizes.
-struct Rect {
-  Eigen::Vector2d c, u;
-  double h1, h2;
+// An oriented box: centre, axes (columns), half sizes.
+struct Obb {
+  Vector3d c;
+  Matrix3d r;
+  Vector3d h;
 };
 
-// Separating-axis gap between two rectangles: positive = apart by at least that much, negative
-// = overlapping.
-double RectGap(const Rect& a, const Rect& b) {
-  const Eigen::Vector2d axes[4] = {a.u, {-a.u.y(), a.u.x()}, b.u, {-b.u.y(), b.u.x()}};
+// Separating-axis gap between two boxes (face and edge axes): positive = apart by at least that
+// much, negative = overlapping.
+double ObbGap(const Obb& a, const Obb& b) {
+  Vector3d axes[15];
+  int n = 0;
+  for (int i = 0; i < 3; ++i) axes[n++] = a.r.col(i);
+  for (int i = 0; i < 3; ++i) axes[n++] = b.r.col(i);
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      const Vector3d e = a.r.col(i).cross(b.r.col(j));
+      if (e.squaredNorm() > 1e-10) axes[n++] = e.normalized();
+    }
+  }
+  const Vector3d d = b.c - a.c;
   double gap = -std::numeric_limits<double>::infinity();
-  for (const Eigen::Vector2d& n : axes) {
-    auto radius = [&](const Rect& r) {
-      return r.h1 * std::abs(r.u.dot(n)) + r.h2 * std::abs(r.u.y() * n.x() - r.u.x() * n.y());
-    };
-    gap = std::max(gap, std::abs((b.c - a.c).dot(n)) - radius(a) - radius(b));
+  for (int k = 0; k < n; ++k) {
+    const Vector3d& u = axes[k];
+    const double ra = (a.r.transpose() * u).cwiseAbs().dot(a.h);
+    const double rb = (b.r.transpose() * u).cwiseAbs().dot(b.h);
+    gap = std::max(gap, std::abs(d.dot(u)) - ra - rb);
   }
   return gap;
 }
 
+// The gripper as boxes in the grip-site frame (x: closing axis, z: toward the fingertips): the
+// open fingers, the hand, and the flange and wrist above it.
+constexpr struct {
+  double cz, hx, hy, hz;
+} kGripperBoxes[] = {{-0.0175, 0.06, 0.012, 0.0215},
+                     {-0.067, 0.105, 0.035, 0.028},
+                     {-0.16, 0.05, 0.05, 0.065}};
+
 }  // namespace
 
-double ScriptedExpert::HandClearance(const Vector3d& grip, const Matrix3d& rot,
-                                     int ignore) const {
-  // plan view of the gripper at a grasp: the hand, a 0.21 x 0.07 m box from 3.9 to 10 cm above
-  // the grip site, and the open fingers, 0.12 x 0.024 m from 4 mm below it up to the hand; the
-  // gap to every shape of the other objects that overlaps either one in height
-  struct Footprint {
-    double half_along, half_across, bottom, top;
-  };
-  const Footprint parts[] = {{0.105, 0.035, grip.z() + 0.039, grip.z() + 0.10},
-                             {0.06, 0.012, grip.z() - 0.004, grip.z() + 0.039}};
+double ScriptedExpert::GripperClearance(const Vector3d& grip, const Matrix3d& rot,
+                                        const Vector3d& from, int ignore) const {
+  // the least gap between the gripper boxes and any shape of the other objects, at five poses
+  // along the straight approach from `from` to `grip`
   const sim::World& w = env_->world();
-  const Eigen::Vector2d along = rot.col(0).head<2>().normalized();
-  double clear = std::numeric_limits<double>::infinity();
+  std::vector<Obb> shapes;
   for (int o = 0; o < w.num_objects(); ++o) {
     if (o == ignore) continue;
     const sim::ObjectInstance& inst = w.object(o);
     for (size_t part = 0; part < inst.model->parts.size(); ++part) {
       const Isometry3d pose = w.PartPose(o, static_cast<int>(part));
       for (const sim::Shape& s : inst.model->parts[part].shapes) {
-        const Vector3d c = pose * s.pos;
-        Rect shape{c.head<2>(), Eigen::Vector2d::UnitX(), s.size.x(), s.size.x()};
-        double half_z = s.size.x() + s.size.y();  // capsules and spheres: a square of radius r
-        if (s.type == sim::ShapeType::kBox) {
-          // the box's footprint in plan, for the nearly level boxes objects are made of
-          const Matrix3d r = pose.linear() * s.rot.toRotationMatrix();
-          shape.u = r.col(0).head<2>();
-          if (shape.u.norm() < 1e-6) shape.u = Eigen::Vector2d::UnitX();
-          shape.u.normalize();
-          shape.h1 = s.size.x();
-          shape.h2 = s.size.y();
-          half_z = (r.cwiseAbs() * s.size).z();
-        }
-        for (const Footprint& f : parts) {
-          if (c.z() + half_z < f.bottom || c.z() - half_z > f.top) continue;
-          const Rect gripper{grip.head<2>(), along, f.half_along, f.half_across};
-          clear = std::min(clear, RectGap(gripper, shape));
-        }
+        Obb box{pose * s.pos, pose.linear() * s.rot.toRotationMatrix(), s.size};
+        if (s.type == sim::ShapeType::kCapsule) box.h = {s.size.x(), s.size.x(), s.size.x() + s.size.y()};
+        if (s.type == sim::ShapeType::kSphere) box.h = Vector3d::Constant(s.size.x());
+        shapes.push_back(box);
       }
+    }
+  }
+  double clear = std::numeric_limits<double>::infinity();
+  for (int k = 0; k <= 4; ++k) {
+    const Vector3d at = from + (grip - from) * (k / 4.0);
+    for (const auto& g : kGripperBoxes) {
+      const Obb box{at + rot * Vector3d(0, 0, g.cz), rot, {g.hx, g.hy, g.hz}};
+      for (const Obb& s : shapes) clear = std::min(clear, ObbGap(box, s));
+      // and the table (or floor) under everything
+      const double lowest = box.c.z() - (box.r.transpose() * Vector3d::UnitZ()).cwiseAbs().dot(box.h);
+      clear = std::min(clear, lowest - env_->table_z() + 0.005);
     }
   }
   return clear;
@@ -227,34 +236,39 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
       if (gr.width / std::cos(t) < 0.07) turns.push_back(t);
     }
     for (double t : turns) {
-      const Matrix3d r = TopDown(AngleAxisd(t, Vector3d::UnitZ()) * axis, now);
-      const double clear = HandClearance(p, r, object);
-      const double cost = Angle(r, now) * 0.3 + (p - w.EefPos()).head<2>().norm() +
-                          50 * std::max(0.0, 0.02 - clear) +
-                          20 * (p - pose.translation()).dot(entry);
-      if (cost >= best) continue;
-      const bool ok = Reachable(p, r) && Reachable(p + Vector3d(0, 0, kPreGrasp), r);
-      const double total = cost + (ok ? 0 : 100);
-      if (total < best) {
-        best = total;
-        point = p;
-        rot = r;
-        reachable = ok;
+      const Matrix3d level = TopDown(AngleAxisd(t, Vector3d::UnitZ()) * axis, now);
+      // straight down, or leaning up to 45° about the jaw's long side, hand away from clutter
+      for (double tilt : {0.0, 0.4, -0.4, 0.8, -0.8}) {
+        const Matrix3d r = level * AngleAxisd(tilt, Vector3d::UnitY()).toRotationMatrix();
+        const Vector3d pre = p - kPreGrasp * r.col(2);
+        const double clear = GripperClearance(p, r, pre, object);
+        const double cost = Angle(r, now) * 0.3 + 0.3 * std::abs(tilt) +
+                            (p - w.EefPos()).head<2>().norm() + 50 * std::max(0.0, 0.015 - clear) +
+                            20 * (p - pose.translation()).dot(entry);
+        if (cost >= best) continue;
+        const bool ok = Reachable(p, r) && Reachable(pre, r);
+        const double total = cost + (ok ? 0 : 100);
+        if (total < best) {
+          best = total;
+          point = p;
+          rot = r;
+          reachable = ok;
+        }
       }
     }
   }
   (void)reachable;  // an unreachable best grasp is still tried: the OSC gets as close as it can
   grasp_point_ = point;
-  // travel above everything movable, then come straight down onto the grasp
+  // travel above everything movable, then come in along the gripper's axis
   double travel = w.EefPos().z();
   for (int o = 0; o < w.num_objects(); ++o) {
     if (o == object || w.object(o).model->fixture) continue;
     travel = std::max(travel, w.ObjectPose(o).translation().z() + w.object(o).model->top_z + 0.06);
   }
-  const Vector3d above = point + Vector3d(0, 0, kPreGrasp);
+  const Vector3d above = point - kPreGrasp * rot.col(2);
   travel = std::max(travel, above.z());
   Add(Vector3d(w.EefPos().x(), w.EefPos().y(), travel), now, -1, 0.03, 25);
-  Add(Vector3d(point.x(), point.y(), travel), rot, -1, 0.015);
+  Add(Vector3d(above.x(), above.y(), travel), rot, -1, 0.015);
   Add(above, rot, -1, 0.01);
   Add(point, rot, -1, 0.006, 40);
   queue_.back().speed = 0.6;
@@ -271,8 +285,12 @@ void ScriptedExpert::PlanLift(const tasks::Subgoal& g) {
   close.max_steps = 20;
   close.until_grasped = true;
   queue_.push_back(close);
-  const double z = std::max(w.EefPos().z() + 0.08, env_->table_z() + Clearance(g));
-  Add(Vector3d(w.EefPos().x(), w.EefPos().y(), z), w.EefRot(), 1, 0.02, 40);
+  // back out the way the gripper came in (straight up for a vertical grasp), then rise
+  const bool tilted = w.EefRot().col(2).z() > -0.99;
+  const Vector3d back = w.EefPos() - (tilted ? 1.5 : 1.0) * kPreGrasp * w.EefRot().col(2);
+  const double z = std::max(back.z() + 0.04, env_->table_z() + Clearance(g));
+  if (tilted) Add(back, w.EefRot(), 1, 0.015, 30);
+  Add(Vector3d(back.x(), back.y(), z), w.EefRot(), 1, 0.02, 40);
 }
 
 void ScriptedExpert::PlanMoveTo(const tasks::Subgoal& g) {
