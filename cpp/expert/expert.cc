@@ -108,16 +108,18 @@ double ObbGap(const Obb& a, const Obb& b) {
 
 // The gripper as boxes in the grip-site frame (x: closing axis, z: toward the fingertips): the
 // open fingers, the hand, and the flange and wrist above it.
+// The fingers' half span along x is the caller's: 0.06 open, less when closed on something.
 constexpr struct {
   double cz, hx, hy, hz;
-} kGripperBoxes[] = {{-0.0175, 0.06, 0.012, 0.0215},
+} kGripperBoxes[] = {{-0.0175, 0.0, 0.012, 0.0215},
                      {-0.067, 0.105, 0.035, 0.028},
                      {-0.16, 0.05, 0.05, 0.065}};
 
 }  // namespace
 
 double ScriptedExpert::GripperClearance(const Vector3d& grip, const Matrix3d& rot,
-                                        const Vector3d& from, int ignore) const {
+                                        const Vector3d& from, int ignore,
+                                        double finger_span) const {
   // the least gap between the gripper boxes and any shape of the other objects, at five poses
   // along the straight approach from `from` to `grip`
   const sim::World& w = env_->world();
@@ -139,7 +141,7 @@ double ScriptedExpert::GripperClearance(const Vector3d& grip, const Matrix3d& ro
   for (int k = 0; k <= 4; ++k) {
     const Vector3d at = from + (grip - from) * (k / 4.0);
     for (const auto& g : kGripperBoxes) {
-      const Obb box{at + rot * Vector3d(0, 0, g.cz), rot, {g.hx, g.hy, g.hz}};
+      const Obb box{at + rot * Vector3d(0, 0, g.cz), rot, {g.hx > 0 ? g.hx : finger_span, g.hy, g.hz}};
       for (const Obb& s : shapes) clear = std::min(clear, ObbGap(box, s));
       // and the table (or floor) under everything
       const double lowest = box.c.z() - (box.r.transpose() * Vector3d::UnitZ()).cwiseAbs().dot(box.h);
@@ -192,9 +194,19 @@ void ScriptedExpert::TargetSurface(const tasks::Subgoal& g, Vector3d* center,
     ++count;
   }
   if (count > 1) {
-    const int axis = site.half.x() >= site.half.y() ? 0 : 1;
-    const double spacing = std::min(2 * site.half[axis] / count, 0.09);
-    *center += pose.linear().col(axis) * spacing * (index - 0.5 * (count - 1));
+    // in a container, along its longer side (the walls keep them apart); on a surface, along
+    // the diagonal, 9.5 cm apart where it fits (two moka pots on one burner)
+    Vector3d dir = Vector3d::Zero();
+    double spacing;
+    if (in) {
+      const int axis = site.half.x() >= site.half.y() ? 0 : 1;
+      dir[axis] = 1;
+      spacing = std::min(2 * site.half[axis] / count, 0.09);
+    } else {
+      dir = Vector3d(site.half.x(), site.half.y(), 0).normalized();
+      spacing = std::min(2 * site.half.head<2>().norm() / count, 0.095);
+    }
+    *center += pose.linear() * dir * spacing * (index - 0.5 * (count - 1));
   }
   *surface = in ? pose.translation().z() - site.half.z() + 0.005
                 : pose.translation().z() + site.half.z();
@@ -215,11 +227,23 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   // best grasp: reachable, the hand's footprint clear of its neighbours, least rotation; for a
   // sideways insertion, the grasp at the back of the object so it goes in ahead of the hand
   Vector3d entry = Vector3d::Zero();
+  const tasks::Subgoal* place = nullptr;
   for (const tasks::Subgoal& later : env_->spec().subgoals) {
     if (later.kind == SubgoalKind::kPlace && later.object == g.object) {
       entry = Entry(later.object, later.target);
+      place = &later;
     }
   }
+  // where the grip site will be when the object is set down, for a grasp at `p`
+  Vector3d place_center = Vector3d::Zero();
+  double place_surface = 0;
+  if (place) TargetSurface(*place, &place_center, &place_surface);
+  const double bottom = pose.translation().z() + m.bottom_z;
+  auto place_grip = [&](const Vector3d& p) {
+    const Vector3d offset = p - pose.translation();
+    return Vector3d(place_center.x() + offset.x(), place_center.y() + offset.y(),
+                    place_surface + 0.015 + (p.z() - bottom));
+  };
   const Matrix3d now = w.EefRot();
   double best = std::numeric_limits<double>::infinity();
   Vector3d point;
@@ -241,8 +265,14 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
       for (double tilt : {0.0, 0.4, -0.4, 0.8, -0.8}) {
         const Matrix3d r = level * AngleAxisd(tilt, Vector3d::UnitY()).toRotationMatrix();
         const Vector3d pre = p - kPreGrasp * r.col(2);
-        const double clear = GripperClearance(p, r, pre, object);
-        const double cost = Angle(r, now) * 0.3 + 0.3 * std::abs(tilt) +
+        double clear = GripperClearance(p, r, pre, object, 0.06);
+        if (place && entry.squaredNorm() == 0) {  // and where it will set the object down
+          const Vector3d down = place_grip(p);
+          const double closed = 0.5 * gr.width / std::cos(t) + 0.011;
+          clear = std::min(clear, GripperClearance(down, r, down + Vector3d(0, 0, 0.1), object,
+                                                   closed));
+        }
+        const double cost = Angle(r, now) * 0.3 + 1.5 * std::abs(tilt) +
                             (p - w.EefPos()).head<2>().norm() + 50 * std::max(0.0, 0.015 - clear) +
                             20 * (p - pose.translation()).dot(entry);
         if (cost >= best) continue;

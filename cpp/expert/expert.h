@@ -53,10 +53,11 @@ class ScriptedExpert {
   // The grasp frame for a horizontal closing axis, rotated as little as possible from `from`.
   Eigen::Matrix3d TopDown(Eigen::Vector3d closing, const Eigen::Matrix3d& from) const;
   bool Reachable(const Eigen::Vector3d& pos, const Eigen::Matrix3d& rot) const;
-  // Least gap between the gripper (posed at `grip` with `rot`) and the other objects' shapes
-  // along the straight approach from `from`; negative when they would collide.
+  // Least gap between the gripper (posed at `grip` with `rot`, fingers spanning ±finger_span
+  // along the closing axis) and the other objects' shapes along the straight approach from
+  // `from`; negative when they would collide.
   double GripperClearance(const Eigen::Vector3d& grip, const Eigen::Matrix3d& rot,
-                          const Eigen::Vector3d& from, int ignore) const;
+                          const Eigen::Vector3d& from, int ignore, double finger_span) const;
   // Where the held object's bottom must go for the target (object, site) and the target centre.
   void TargetSurface(const tasks::Subgoal& g, Eigen::Vector3d* center, double* surface) const;
   double Clearance(const tasks::Subgoal& g) const;  // carry height above the table
