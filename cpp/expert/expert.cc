@@ -235,9 +235,18 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
     }
   }
   // where the grip site will be when the object is set down, for a grasp at `p`
+  // (into a container the object is dropped from above the rim: nothing to check there)
   Vector3d place_center = Vector3d::Zero();
   double place_surface = 0;
-  if (place) TargetSurface(*place, &place_center, &place_surface);
+  bool place_on = false;
+  if (place) {
+    TargetSurface(*place, &place_center, &place_surface);
+    for (const tasks::Predicate& q : env_->spec().problem.goal) {
+      if (q.args.size() == 2 && q.args[0] == place->object && q.args[1] == place->target) {
+        place_on = q.op == "on";
+      }
+    }
+  }
   const double bottom = pose.translation().z() + m.bottom_z;
   auto place_grip = [&](const Vector3d& p) {
     const Vector3d offset = p - pose.translation();
@@ -266,7 +275,7 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
         const Matrix3d r = level * AngleAxisd(tilt, Vector3d::UnitY()).toRotationMatrix();
         const Vector3d pre = p - kPreGrasp * r.col(2);
         double clear = GripperClearance(p, r, pre, object, 0.06);
-        if (place && entry.squaredNorm() == 0) {  // and where it will set the object down
+        if (place_on && entry.squaredNorm() == 0) {  // and where it will set the object down
           const Vector3d down = place_grip(p);
           const double closed = 0.5 * gr.width / std::cos(t) + 0.011;
           clear = std::min(clear, GripperClearance(down, r, down + Vector3d(0, 0, 0.1), object,
