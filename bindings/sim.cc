@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <utility>
 #include <vector>
@@ -63,11 +64,31 @@ py::tuple StepTuple(const StepResult& r) {
   return py::make_tuple(r.success, r.truncated, r.physics_error, r.subgoal_index);
 }
 
+// A TaskEnv with a lock: every call runs with the GIL released, so two Python threads could
+// otherwise reach one env at once; the second gets a RuntimeError instead of corrupting it.
+struct Env {
+  explicit Env(const tasks::TaskSpec& spec) : env(spec) {}
+  TaskEnv env;
+  std::mutex busy;
+};
+
+class Guard {
+ public:
+  explicit Guard(Env& e) : lock_(e.busy, std::try_to_lock) {
+    if (!lock_.owns_lock()) {
+      throw std::runtime_error("this World is in use by another thread; give each thread its own");
+    }
+  }
+
+ private:
+  std::unique_lock<std::mutex> lock_;
+};
+
 // The expert together with the env it drives, so an episode can refuse a mismatched pair (the
 // C++ expert keeps its env pointer private).
 struct BoundExpert {
-  BoundExpert(TaskEnv* e, const expert::ExpertConfig& config) : env(e), expert(e, config) {}
-  TaskEnv* env;
+  BoundExpert(Env* e, const expert::ExpertConfig& config) : env(e), expert(&e->env, config) {}
+  Env* env;
   expert::ScriptedExpert expert;
 };
 
@@ -76,8 +97,9 @@ py::dict Observe(const TaskEnv& env) {
   const sim::World& w = env.world();
   py::dict obs;
   obs["eef_pos"] = VectorArray(w.EefPos());
-  // axis * angle with the angle in [0, pi], as robosuite's quat2axisangle of a w >= 0 quaternion
-  const Eigen::AngleAxisd aa(w.EefRot());
+  // axis * angle of the right_hand body (OpenVLA-OFT's proprio from robot0_eef_quat), the angle
+  // in [0, pi] as robosuite's quat2axisangle of a w >= 0 quaternion
+  const Eigen::AngleAxisd aa(w.HandRot());
   obs["eef_axis_angle"] = VectorArray(Eigen::Vector3d(aa.angle() * aa.axis()));
   obs["gripper_qpos"] = VectorArray(Eigen::Vector2d(w.finger_q(0), w.finger_q(1)));
   obs["joint_pos"] = VectorArray(w.arm_q());
@@ -102,73 +124,90 @@ py::dict Observe(const TaskEnv& env) {
 }  // namespace
 
 void InitSim(py::module_& m) {
-  py::class_<TaskEnv>(m, "TaskEnv")
+  m.attr("WORLD_STATE_HEADER") = sim::World::kStateHeader;
+  m.attr("BODY_STATE_SIZE") = sim::World::kBodyState;
+  py::class_<Env>(m, "TaskEnv")
       .def(py::init([](const std::string& suite, int task_id, const std::string& bddl_root) {
-             return std::make_unique<TaskEnv>(
+             return std::make_unique<Env>(
                  tasks::LoadTask(bddl_root, tasks::ParseSuite(suite), task_id));
            }),
            py::arg("suite"), py::arg("task_id"), py::arg("bddl_root"))
-      .def_property_readonly("state_size", &TaskEnv::StateSize)
+      .def_property_readonly("state_size", [](Env& e) { return e.env.StateSize(); })
       .def_property_readonly("init_state_size",
-                             [](const TaskEnv& e) { return e.world().StateSize(); })
-      .def_property_readonly("max_steps", [](const TaskEnv& e) { return e.spec().max_steps; })
+                             [](Env& e) { return e.env.world().StateSize(); })
+      .def_property_readonly("max_steps", [](Env& e) { return e.env.spec().max_steps; })
       .def_property_readonly("object_names",
-                             [](const TaskEnv& e) {
+                             [](Env& e) {
                                std::vector<std::string> names;
-                               for (int i = 0; i < e.world().num_objects(); ++i) {
-                                 names.push_back(e.world().object(i).name);
+                               for (int i = 0; i < e.env.world().num_objects(); ++i) {
+                                 names.push_back(e.env.world().object(i).name);
                                }
                                return names;
                              })
-      .def_property_readonly("table_z", &TaskEnv::table_z)
+      .def_property_readonly("table_z", [](Env& e) { return e.env.table_z(); })
       .def_property_readonly("robot_base",
-                             [](const TaskEnv& e) { return VectorArray(e.world().robot_base()); })
-      .def_property_readonly("episode_step", &TaskEnv::episode_step)
-      .def_property_readonly("subgoal_done_steps", &TaskEnv::subgoal_done_step)
+                             [](Env& e) { return VectorArray(e.env.world().robot_base()); })
+      .def_property_readonly("episode_step", [](Env& e) { return e.env.episode_step(); })
+      .def_property_readonly("subgoal_done_steps",
+                             [](Env& e) {
+                               Guard guard(e);
+                               return e.env.subgoal_done_step();
+                             })
       .def(
           "sample_init_state",
-          [](TaskEnv& e, uint64_t seed) {
+          [](Env& e, uint64_t seed) {
+            Guard guard(e);
             std::vector<double> state;
             {
               py::gil_scoped_release release;
-              state = e.SampleInitState(seed);
+              state = e.env.SampleInitState(seed);
             }
             return OwnedArray(std::move(state));
           },
           py::arg("seed"))
       .def(
           "reset",
-          [](TaskEnv& e, CArray<double> init_state) {
-            CheckVector(init_state, e.world().StateSize(), "init_state");
+          [](Env& e, CArray<double> init_state) {
+            Guard guard(e);
+            CheckVector(init_state, e.env.world().StateSize(), "init_state");
             const std::vector<double> s(init_state.data(), init_state.data() + init_state.size());
             py::gil_scoped_release release;
-            e.Reset(s);
+            e.env.Reset(s);
           },
           py::arg("init_state").noconvert())
       .def(
           "step",
-          [](TaskEnv& e, CArray<double> action) {
+          [](Env& e, CArray<double> action) {
+            Guard guard(e);
             CheckVector(action, 7, "action");
             StepResult r;
             {
               py::gil_scoped_release release;
-              r = e.Step(action.data());
+              r = e.env.Step(action.data());
             }
             return StepTuple(r);
           },
           py::arg("action").noconvert())
-      .def("get_state", [](const TaskEnv& e) { return OwnedArray(e.GetState()); })
+      .def("get_state",
+           [](Env& e) {
+             Guard guard(e);
+             return OwnedArray(e.env.GetState());
+           })
       .def(
           "set_state",
-          [](TaskEnv& e, CArray<double> state) {
-            CheckVector(state, e.StateSize(), "state");
-            e.SetState(std::vector<double>(state.data(), state.data() + state.size()));
+          [](Env& e, CArray<double> state) {
+            Guard guard(e);
+            CheckVector(state, e.env.StateSize(), "state");
+            e.env.SetState(std::vector<double>(state.data(), state.data() + state.size()));
           },
           py::arg("state").noconvert())
-      .def("observe", &Observe);
+      .def("observe", [](Env& e) {
+        Guard guard(e);
+        return Observe(e.env);
+      });
 
   py::class_<BoundExpert>(m, "ScriptedExpert")
-      .def(py::init([](TaskEnv& env, double action_noise, uint64_t seed) {
+      .def(py::init([](Env& env, double action_noise, uint64_t seed) {
              if (!(action_noise >= 0) || !std::isfinite(action_noise)) {
                throw py::value_error("action_noise must be a finite value >= 0, got " +
                                      std::to_string(action_noise));
@@ -180,8 +219,13 @@ void InitSim(py::module_& m) {
            }),
            py::arg("env"), py::arg("action_noise") = 0.0, py::arg("seed") = 0,
            py::keep_alive<1, 2>())  // the expert keeps its env alive
-      .def("reset", [](BoundExpert& b) { b.expert.Reset(); })
+      .def("reset",
+           [](BoundExpert& b) {
+             Guard guard(*b.env);
+             b.expert.Reset();
+           })
       .def("act", [](BoundExpert& b) {
+        Guard guard(*b.env);
         std::vector<double> action(7);
         int subgoal = 0;
         bool active;
@@ -194,8 +238,10 @@ void InitSim(py::module_& m) {
 
   m.def(
       "run_expert_episode",
-      [](TaskEnv& env, BoundExpert& bound, CArray<double> init_state) {
-        if (bound.env != &env) throw py::value_error("the expert was built for another env");
+      [](Env& handle, BoundExpert& bound, CArray<double> init_state) {
+        if (bound.env != &handle) throw py::value_error("the expert was built for another env");
+        Guard guard(handle);
+        TaskEnv& env = handle.env;
         CheckVector(init_state, env.world().StateSize(), "init_state");
         const std::vector<double> s(init_state.data(), init_state.data() + init_state.size());
         StepResult r;

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import hiroc.sim.init_states as init_states_module
+from hiroc import _core
 from hiroc.cli import main
 from hiroc.sim import (
     ScriptedExpert,
@@ -249,16 +250,69 @@ def test_reset_arguments_and_state_checks(world):
         World("goal", 0).step(np.zeros(7))
 
 
+def test_degenerate_inputs_raise_instead_of_crashing():
+    world = World("spatial", 0)
+    world.reset(init_state=0)
+    # a rotation too small to have an axis is no rotation
+    _, info = world.step([0, 0, 0, 1e-320, 0, 0, 0])
+    assert not info.physics_error
+    header, per_body = _core.WORLD_STATE_HEADER, _core.BODY_STATE_SIZE
+    good = world.get_state()
+    cases = {
+        "quaternion norm": (header + 3, 0.0),  # arm link 1's quaternion w, with x, y, z at ~0
+        "grasped body": (header - 18, 6.0),  # a robot link cannot be welded to the hand
+        "angular velocity": (header + 10, 1e160),
+        "step counter": (0, 1e300),
+    }
+    for message, (index, value) in cases.items():
+        bad = good.copy()
+        if message == "quaternion norm":
+            bad[index : index + 4] = 0.0
+        else:
+            bad[index] = value
+        with pytest.raises(ValueError, match=message):
+            world.set_state(bad)
+    world.set_state(good)  # still usable
+    _, info = world.step(np.zeros(7))
+    assert not info.physics_error
+
+
+def test_one_world_refuses_a_second_thread():
+    world = World("spatial", 0)
+    world.reset(init_state=0)
+    errors: list[Exception] = []
+
+    def run() -> None:
+        try:
+            for _ in range(200):
+                world.step(np.zeros(7))
+        except RuntimeError as e:
+            errors.append(e)
+
+    threads = [threading.Thread(target=run) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors and "another thread" in str(errors[0])
+    world.reset(init_state=0)  # and the world is fine afterwards
+    world.step(np.zeros(7))
+
+
 def test_physics_fault_truncates_and_the_world_resets():
     world = World("object", 0)
     obs = world.reset(init_state=0)
-    # world.cc's state layout: a 36-value header, then 15 values per body (pos 3, quat 4, linear
-    # velocity 3, ...); fling the last object part at 1 km/s, far past the runaway check
+    # the world state: a header, then per body pos 3, quat 4, linear velocity 3, ...; throw the
+    # last object straight up at 19 m/s (a valid state) until it leaves the runaway box
+    header, per_body = _core.WORLD_STATE_HEADER, _core.BODY_STATE_SIZE
     state = world.get_state()
-    num_bodies = (world.init_state_size - 36) // 15
-    state[36 + 15 * (num_bodies - 1) + 7] = 1000.0
+    num_bodies = (world.init_state_size - header) // per_body
+    state[header + per_body * (num_bodies - 1) + 9] = 19.0
     world.set_state(state)
-    fault_obs, info = world.step(np.zeros(7))
+    for _ in range(20):
+        fault_obs, info = world.step(np.zeros(7))
+        if info.done:
+            break
     assert info.physics_error and info.truncated and info.done and not info.success
     assert all(np.all(np.isfinite(v)) for v in fault_obs.values())  # the last finite one
     with pytest.raises(RuntimeError, match="call reset"):

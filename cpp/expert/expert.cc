@@ -40,6 +40,7 @@ ScriptedExpert::ScriptedExpert(tasks::TaskEnv* env, const ExpertConfig& config)
     : env_(env), config_(config), rng_(config.seed) {}
 
 void ScriptedExpert::Reset() {
+  rng_.seed(config_.seed);  // every episode draws the same noise for one seed, in any order
   queue_.clear();
   subgoal_ = -1;
   steps_ = 0;
@@ -255,9 +256,8 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   };
   const Matrix3d now = w.EefRot();
   double best = std::numeric_limits<double>::infinity();
-  Vector3d point;
-  Matrix3d rot;
-  bool reachable = false;
+  Vector3d point = pose.translation();
+  Matrix3d rot = now;
   for (const sim::Grasp& gr : m.grasps) {
     const Vector3d p = pose * gr.point;
     const Vector3d axis = gr.yaw_free ? now.col(0) : Vector3d(pose.linear() * gr.closing_axis);
@@ -291,12 +291,12 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
           best = total;
           point = p;
           rot = r;
-          reachable = ok;
         }
       }
     }
   }
-  (void)reachable;  // an unreachable best grasp is still tried: the OSC gets as close as it can
+  // an unreachable best grasp is still tried: the OSC gets as close as it can
+  if (!std::isfinite(best)) throw std::logic_error(m.category + ": no grasp fits the gripper");
   grasp_point_ = point;
   // travel above everything movable, then come in along the gripper's axis
   double travel = w.EefPos().z();
@@ -631,12 +631,14 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
   const AngleAxisd dr(wp.rot * w.EefRot().transpose());
   const Vector3d rotvec = dr.angle() * dr.axis();
   // OSC_POSE moves the goal to current + 0.05 a (m) and Rot(0.5 a) · current: command the rest
-  std::normal_distribution<double> noise(0, config_.action_noise);
+  double noise[6] = {0, 0, 0, 0, 0, 0};
+  if (config_.action_noise > 0) {
+    std::normal_distribution<double> gauss(0, config_.action_noise);
+    for (double& n : noise) n = gauss(rng_);
+  }
   for (int i = 0; i < 3; ++i) {
-    const double n = config_.action_noise > 0 ? noise(rng_) : 0.0;
-    action[i] = std::clamp(dp[i] / 0.05 + n, -wp.speed, wp.speed);
-    const double m = config_.action_noise > 0 ? noise(rng_) : 0.0;
-    action[i + 3] = std::clamp(rotvec[i] / 0.5 + m, -1.0, 1.0);
+    action[i] = std::clamp(dp[i] / 0.05 + noise[i], -wp.speed, wp.speed);
+    action[i + 3] = std::clamp(rotvec[i] / 0.5 + noise[i + 3], -1.0, 1.0);
   }
   action[6] = wp.gripper;
   *subgoal = subgoal_;

@@ -51,10 +51,14 @@ void OscController::SetGoal(const PandaKinematics& kin, const double delta[6]) {
     dr[i] = std::clamp(delta[i + 3], -1.0, 1.0) * config_.max_delta_rot;
   }
   goal_pos_ = kin.grip.translation() + dp;
-  // robosuite 1.4 keeps the previous orientation goal when the rotation is exactly zero
+  // robosuite 1.4 keeps the previous orientation goal when the rotation is exactly zero; below
+  // 1e-12 rad the axis is not computable (the norm underflows), and the goal is the current one
   if (dr[0] != 0 || dr[1] != 0 || dr[2] != 0) {
     const double angle = dr.norm();
-    goal_ori_ = Eigen::AngleAxisd(angle, dr / angle).toRotationMatrix() * kin.grip.linear();
+    goal_ori_ = angle > 1e-12
+                    ? Eigen::Matrix3d(Eigen::AngleAxisd(angle, dr / angle).toRotationMatrix() *
+                                      kin.grip.linear())
+                    : kin.grip.linear();
   }
 }
 

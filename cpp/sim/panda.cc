@@ -59,7 +59,8 @@ PandaModel BuildLiberoPanda() {
   m.links[7] = Link(0.5, {0, 0, 0.08}, 0.05);
 
   // right_hand: link7 + 0.1065 z, yaw -45°; right_gripper: a further -90° about z.
-  const Isometry3d hand = Frame({0, 0, 0.1065}, 0, -kPi / 4);
+  m.link7_to_hand = Frame({0, 0, 0.1065}, 0, -kPi / 4);
+  const Isometry3d& hand = m.link7_to_hand;
   m.link7_to_gripper = Frame({0, 0, 0.1065}, 0, -3 * kPi / 4);
   m.link7_to_grip = m.link7_to_gripper * Frame({0, 0, 0.097}, 0);
   Merge(&m.links[7], Link(0.5, Vector3d::Zero(), 0.05), hand);

@@ -29,6 +29,7 @@ struct PandaModel {
   std::array<LinkInertia, kArmDof + 1> links;  // [0] = link0, static
   LinkInertia link7_without_fingers;
   Vector7d lower, upper, damping, torque_limit, init_q;
+  Eigen::Isometry3d link7_to_hand;     // robosuite's right_hand body (its eef orientation)
   Eigen::Isometry3d link7_to_gripper;  // robosuite's right_gripper frame
   Eigen::Isometry3d link7_to_grip;     // grip_site: the controller's end-effector
   // fingers: slide along the gripper's -x (left, q1 in [0, 0.04]) and +x (right, q2 in [-0.04, 0])

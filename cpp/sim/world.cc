@@ -9,7 +9,7 @@
 // ODE's quickstep shuffles its constraint rows with dRandInt(), which reads one process-wide
 // seed: worlds stepping in parallel threads would race on it and stop being reproducible. These
 // definitions take precedence over libode's (it calls them through its PLT) and keep the
-// generator per thread; each World seeds it from its own clock before every step.
+// generator per thread; each World seeds it from its own step counter before every substep.
 namespace {
 thread_local unsigned long ode_seed = 0;
 }  // namespace
@@ -56,11 +56,12 @@ constexpr double kSleepLinear = 0.005, kSleepAngular = 0.05;
 void EnsureOde() {
   static std::once_flag once;
   std::call_once(once, [] { dInitODE2(0); });
-  thread_local bool thread_ready = false;  // ODE's collision code needs per-thread data
-  if (!thread_ready) {
-    dAllocateODEDataForThread(dAllocateMaskAll);
-    thread_ready = true;
-  }
+  // ODE's collision code needs per-thread data, freed when the thread ends
+  struct ThreadData {
+    ThreadData() { dAllocateODEDataForThread(dAllocateMaskAll); }
+    ~ThreadData() { dCleanupODEAllDataForThread(); }
+  };
+  thread_local ThreadData thread_data;
 }
 
 void ToOde(const Matrix3d& r, dMatrix3 out) {
@@ -544,7 +545,13 @@ void World::Collide(dGeomID a, dGeomID b) {
   if (ia->owner == ib->owner && ia->owner >= 0) return;  // parts of one object or fixture
   const bool awake_a = ia->body && dBodyIsEnabled(ia->body);
   const bool awake_b = ib->body && dBodyIsEnabled(ib->body);
-  if (!awake_a && !awake_b && !collide_sleeping_) return;  // sleeping or static on both sides
+  // two sleeping (or static) geoms make no contact joint; their flag is recomputed only when
+  // ClearContactFlags cleared it (an owner of the pair has an awake part)
+  const bool still = !awake_a && !awake_b;
+  if (still && !collide_sleeping_ && !owner_awake_[ContactSlot(ia->owner)] &&
+      !owner_awake_[ContactSlot(ib->owner)]) {
+    return;
+  }
   if (ia->body && ib->body && dAreConnectedExcluding(ia->body, ib->body, dJointTypeContact)) {
     return;  // jointed neighbours (a drawer and its cabinet's moving siblings are not)
   }
@@ -555,7 +562,7 @@ void World::Collide(dGeomID a, dGeomID b) {
   // the weld replaces the grip: contacts between the hand and what it holds would only fight it
   const bool welded = grasp_body_ && (ia->owner == kRobot || ib->owner == kRobot) &&
                       (ia->body == grasp_body_ || ib->body == grasp_body_);
-  for (int i = 0; i < (welded ? 0 : n); ++i) {
+  for (int i = 0; i < (welded || still ? 0 : n); ++i) {
     dSurfaceParameters& s = contact[i].surface;
     s.mode = dContactApprox1 | dContactSoftCFM | dContactSoftERP;
     s.mu = mu;
@@ -597,6 +604,8 @@ void World::Attach(dBodyID body, int object) {
   }
   grasp_object_ = object;
   grasp_body_ = body;
+  weld_fingers_[0] = finger_q(0);
+  weld_fingers_[1] = finger_q(1);
 }
 
 void World::Release() {
@@ -621,13 +630,19 @@ void World::UpdateGrasp() {
 void World::Substep() {
   ReadArm();
   Vector7d tau = osc_.Torques(model_, kin_, q_, qd_, gravity_);
+  if (!tau.allFinite()) {  // a degenerate state: report a fault rather than feed ODE NaNs
+    torque_fault_ = true;
+    return;
+  }
   for (int i = 0; i < kArmDof; ++i) {
     dJointAddHingeTorque(hinges_[i], tau[i] - model_.damping[i] * qd_[i]);
   }
   // robosuite's gripper: c moves 0.01 per substep toward the commanded side; the finger targets
   // are servoed with kp 1000 / damping 100 (time constant 0.1 s), force-limited to 20 N. ODE's
-  // joint motor solves that velocity target implicitly.
-  const double target[2] = {0.02 + 0.02 * gripper_state_[0], -0.02 + 0.02 * gripper_state_[1]};
+  // joint motor solves that velocity target implicitly. While the grasp assist holds an object
+  // (its contacts with the hand are off) the fingers stay where they closed on it.
+  double target[2] = {0.02 + 0.02 * gripper_state_[0], -0.02 + 0.02 * gripper_state_[1]};
+  if (grasp_joint_) std::copy(weld_fingers_, weld_fingers_ + 2, target);
   for (int f = 0; f < 2; ++f) {
     const double sign = f == 0 ? -1.0 : 1.0;
     gripper_state_[f] = std::clamp(gripper_state_[f] + sign * 0.01 * gripper_sign_, -1.0, 1.0);
@@ -702,8 +717,9 @@ bool World::Step(const double action[7]) {
   osc_.SetGoal(kin_, action);
   gripper_sign_ = action[6] > 0 ? 1.0 : action[6] < 0 ? -1.0 : 0.0;
   for (int s = 0; s < config_.substeps; ++s) {
+    torque_fault_ = false;
     Substep();
-    if (!PhysicsHealthy()) return false;
+    if (torque_fault_ || !PhysicsHealthy()) return false;
   }
   ++step_count_;
   ReadArm();
@@ -712,10 +728,12 @@ bool World::Step(const double action[7]) {
 
 // ---- state ----
 // layout: step, gripper c (2), gripper sign, goal orientation (9), posture (7), grasp body index,
-// grasp count, weld-time hand and object poses (14), then 15 values per dynamic body (pos,
+// grasp count, weld-time hand and object poses (14) and finger positions (2), then 15 values per
+// dynamic body (pos,
 // quat, linear and angular velocity, awake flag, rest counter).
 namespace {
-constexpr int kHeader = 1 + 2 + 1 + 9 + 7 + 2 + 14;
+constexpr int kHeader = 1 + 2 + 1 + 9 + 7 + 2 + 14 + 2;
+static_assert(kHeader == World::kStateHeader && kBodyStateSize == World::kBodyState);
 }
 
 int World::StateSize() const {
@@ -736,6 +754,8 @@ void World::GetState(double* out) const {
   *o++ = grasp_count_;
   std::memcpy(o, grasp_attach_poses_, sizeof(grasp_attach_poses_));
   o += 14;
+  *o++ = weld_fingers_[0];
+  *o++ = weld_fingers_[1];
   for (size_t b = 0; b < dynamic_bodies_.size(); ++b) {
     dBodyID body = dynamic_bodies_[b];
     const dReal* p = dBodyGetPosition(body);
@@ -751,7 +771,41 @@ void World::GetState(double* out) const {
   }
 }
 
+void World::ValidateState(const double* in) const {
+  auto fail = [](const std::string& what) {
+    throw std::invalid_argument("invalid world state: " + what);
+  };
+  auto integral = [](double v, double lo, double hi) {
+    return std::isfinite(v) && v == std::floor(v) && v >= lo && v <= hi;
+  };
+  const int bodies = static_cast<int>(dynamic_bodies_.size());
+  for (int i = 0; i < StateSize(); ++i) {
+    if (!std::isfinite(in[i])) fail("entry " + std::to_string(i) + " is not finite");
+  }
+  if (!integral(in[0], 0, 1e9)) fail("the step counter (entry 0) must be a whole number >= 0");
+  const int grasp_entry = kHeader - 18;  // after step, gripper (3), goal (9), posture (7)
+  const double grasp = in[grasp_entry], count = in[grasp_entry + 1];
+  if (!(grasp == -1 || integral(grasp, kArmDof + 2, bodies - 1))) {
+    fail("the grasped body (entry " + std::to_string(grasp_entry) + ") must be -1 or an object "
+         "body index in [" + std::to_string(kArmDof + 2) + ", " + std::to_string(bodies - 1) + "]");
+  }
+  if (!integral(count, 0, 1e9)) fail("the grasp counter must be a whole number >= 0");
+  for (int b = 0; b < bodies; ++b) {
+    const double* v = in + kHeader + kBodyStateSize * b;
+    const double qn = std::sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]);
+    const std::string body = "body " + std::to_string(b);
+    if (std::abs(qn - 1) > 1e-6) fail(body + ": quaternion norm " + std::to_string(qn) + " is not 1");
+    for (int i = 7; i < 10; ++i) {
+      if (std::abs(v[i]) > 20) fail(body + ": linear velocity over 20 m/s");
+      if (std::abs(v[i + 3]) > 300) fail(body + ": angular velocity over 300 rad/s");
+    }
+    if (v[13] != 0 && v[13] != 1) fail(body + ": the awake flag must be 0 or 1");
+    if (!integral(v[14], 0, 1e9)) fail(body + ": the rest counter must be a whole number >= 0");
+  }
+}
+
 void World::SetState(const double* in) {
+  ValidateState(in);
   const double* s = in;
   step_count_ = static_cast<int>(*s++);
   gripper_state_[0] = *s++;
@@ -766,6 +820,8 @@ void World::SetState(const double* in) {
   double attach[14];
   std::memcpy(attach, s, sizeof(attach));
   s += 14;
+  const double weld_fingers[2] = {s[0], s[1]};
+  s += 2;
   Release();
   auto set_body = [](dBodyID body, const double* v) {
     dBodySetPosition(body, v[0], v[1], v[2]);
@@ -787,6 +843,7 @@ void World::SetState(const double* in) {
     }
     Attach(body, object);
   }
+  std::copy(weld_fingers, weld_fingers + 2, weld_fingers_);
   grasp_count_ = grasp_count;
   for (size_t i = 0; i < dynamic_bodies_.size(); ++i) {
     dBodyID body = dynamic_bodies_[i];
@@ -809,7 +866,8 @@ void World::SetState(const double* in) {
 void World::ClearContactFlags(bool all) {
   // sleeping objects do not move, so flags between two of them (or one and the scenery) stay
   // valid: only pairs with an awake side are recomputed
-  std::vector<char> awake(contact_stride_, 0);
+  std::vector<char>& awake = owner_awake_;
+  awake.assign(contact_stride_, 0);
   awake[ContactSlot(kRobot)] = 1;
   for (int i = 0; i < num_objects(); ++i) {
     for (dBodyID b : objects_[i].bodies) awake[ContactSlot(i)] |= b && dBodyIsEnabled(b);

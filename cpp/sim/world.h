@@ -73,14 +73,22 @@ class World {
 
   // ---- state: a flat float64 vector; SetState then GetState is exact, and a restored state
   // steps exactly as the original did ----
+  // layout: kStateHeader values (clock, gripper, controller goal, grasp), then kBodyState per
+  // dynamic body: position, quaternion (w x y z), linear and angular velocity, awake, rest count
+  static constexpr int kStateHeader = 38, kBodyState = 15;
   int StateSize() const;
   void GetState(double* out) const;
-  void SetState(const double* in);
+  void SetState(const double* in);  // throws std::invalid_argument on an impossible state
+  void ValidateState(const double* in) const;
 
   // ---- observations ----
   const PandaKinematics& kinematics() const { return kin_; }
   Eigen::Vector3d EefPos() const { return kin_.grip.translation(); }
   Eigen::Matrix3d EefRot() const { return kin_.grip.linear(); }
+  // robosuite's robot0_eef_quat is the right_hand body's orientation (grip site + 90° about z)
+  Eigen::Matrix3d HandRot() const {
+    return kin_.link[kArmDof].linear() * model_.link7_to_hand.linear();
+  }
   const Vector7d& arm_q() const { return q_; }
   const Vector7d& arm_qd() const { return qd_; }
   double finger_q(int i) const;  // i = 0: finger_joint1 in [0, 0.04]; 1: finger_joint2 in [-0.04, 0]
@@ -159,10 +167,13 @@ class World {
   dJointID grasp_joint_ = nullptr;
   dJointFeedback grasp_feedback_{};
   double grasp_attach_poses_[14] = {};  // hand and object body poses when welded (pos + quat)
+  double weld_fingers_[2] = {0, 0};     // finger positions when welded
   int pad_touch_[2] = {-1, -1};  // object whose inner-face contact each pad had this substep
   dBodyID pad_body_[2] = {nullptr, nullptr};
 
   bool collide_sleeping_ = false;
+  std::vector<char> owner_awake_;  // per contact slot: the owner has an awake body this substep
+  bool torque_fault_ = false;
   int step_count_ = 0;
   bool built_robot_ = false;
 };

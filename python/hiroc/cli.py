@@ -203,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulator maintenance. Run 'hiroc sim COMMAND --help' for one command.",
     )
     sim_parser = p
-    p.set_defaults(func=lambda _: sim_parser.print_help())
+    p.set_defaults(func=lambda _: (sim_parser.print_help(sys.stderr), 2)[1])
     sim = p.add_subparsers(dest="sim_command", metavar="COMMAND")
     q = sim.add_parser(
         "init-states",

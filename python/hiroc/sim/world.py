@@ -132,6 +132,7 @@ class World:
                 raise ValueError(f"seed must be an integer, got {seed!r}")
             if not 0 <= seed < 2**64:
                 raise ValueError(f"seed must be in [0, 2**64), got {seed}")
+            self._needs_reset = True  # a failed sample leaves no half-built episode behind
             state = self._env.sample_init_state(int(seed))
         else:
             state = self.init_state(init_state)
@@ -153,10 +154,10 @@ class World:
         return obs, self._info(success, truncated, physics_error, index)
 
     def observe(self) -> Observation:
-        """The current observation (as `reset` and `step` return it)."""
+        """The current observation (as `reset` and `step` return it), a copy."""
         if self._last_obs is None:
             raise RuntimeError("call reset() first")
-        return self._last_obs
+        return {k: v.copy() for k, v in self._last_obs.items()}
 
     def get_state(self) -> np.ndarray:
         """The full state: (state_size,) float64; `set_state` restores it bit for bit."""

@@ -13,9 +13,15 @@ import numpy as np
 
 
 def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    # Linux reports it without changing it (os.umask can only read by setting, which races
+    # with threads creating files)
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(line.split()[1], 8) for line in f if line.startswith("Umask:"))
+    except (OSError, StopIteration, ValueError):
+        mask = os.umask(0o022)
+        os.umask(mask)
+        return mask
 
 
 # mkstemp creates files 0600; the result gets the mode a plain open() would have given it
