@@ -339,8 +339,8 @@ def test_random_actions_never_break_the_physics():
     (more than 5 cm below it) or flies out of a 3 m box around the robot base; any physics fault
     comes back as truncated + physics_error and the world resets fine."""
     rng = np.random.default_rng(2024)
-    total, per_task, faults = 100_000, 6_250, 0
-    tasks = [(s, t) for s in SUITES for t in (0, 3, 6, 9)]
+    total, per_task, faults = 100_000, 2_500, 0
+    tasks = [(s, t) for s in SUITES for t in range(10)]  # every one of the 40 scenes
     assert len(tasks) * per_task == total
     for suite, task_id in tasks:
         world = World(suite, task_id)

@@ -19,6 +19,8 @@ using Eigen::Vector3d;
 using tasks::SubgoalKind;
 
 constexpr double kPreGrasp = 0.10;  // m above a grasp before descending
+// the least carry height over the table: clears the cabinet (0.22), basket rim (0.15), stove
+constexpr double kCarryHeight = 0.22;
 
 Matrix3d Frame(const Vector3d& x, const Vector3d& z) {
   Matrix3d r;
@@ -152,19 +154,13 @@ double ScriptedExpert::GripperClearance(const Vector3d& grip, const Matrix3d& ro
   return clear;
 }
 
-double ScriptedExpert::Clearance(const tasks::Subgoal& g) const {
-  (void)g;
-  return 0.22;  // clears the cabinet (0.22), basket rim (0.15) and the stove
-}
-
-Vector3d ScriptedExpert::Entry(const std::string& object, const std::string& target) const {
+Vector3d ScriptedExpert::Entry(const std::string& target) const {
   // a region under a roof (the microwave's cavity) is entered sideways through its open front
   const std::string suffix = "heating_region";
   if (target.size() < suffix.size() ||
       target.compare(target.size() - suffix.size(), suffix.size(), suffix) != 0) {
     return Vector3d::Zero();
   }
-  (void)object;
   const tasks::SiteRef& site = env_->Site(target);
   return env_->world().PartPose(site.object, 0).linear() * Vector3d::UnitY();
 }
@@ -231,7 +227,7 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   const tasks::Subgoal* place = nullptr;
   for (const tasks::Subgoal& later : env_->spec().subgoals) {
     if (later.kind == SubgoalKind::kPlace && later.object == g.object) {
-      entry = Entry(later.object, later.target);
+      entry = Entry(later.target);
       place = &later;
     }
   }
@@ -313,7 +309,7 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   queue_.back().speed = 0.6;
 }
 
-void ScriptedExpert::PlanLift(const tasks::Subgoal& g) {
+void ScriptedExpert::PlanLift() {
   const sim::World& w = env_->world();
   Waypoint close;
   close.pos = w.EefPos();
@@ -327,7 +323,7 @@ void ScriptedExpert::PlanLift(const tasks::Subgoal& g) {
   // back out the way the gripper came in (straight up for a vertical grasp), then rise
   const bool tilted = w.EefRot().col(2).z() > -0.99;
   const Vector3d back = w.EefPos() - (tilted ? 1.5 : 1.0) * kPreGrasp * w.EefRot().col(2);
-  const double z = std::max(back.z() + 0.04, env_->table_z() + Clearance(g));
+  const double z = std::max(back.z() + 0.04, env_->table_z() + kCarryHeight);
   if (tilted) Add(back, w.EefRot(), 1, 0.015, 30);
   Add(Vector3d(back.x(), back.y(), z), w.EefRot(), 1, 0.02, 40);
 }
@@ -345,10 +341,10 @@ void ScriptedExpert::PlanMoveTo(const tasks::Subgoal& g) {
   if (owner >= 0) top = std::max(top, w.ObjectPose(owner).translation().z() + w.object(owner).model->top_z);
   const Isometry3d pose = w.ObjectPose(object);
   const double hang = w.EefPos().z() - (pose.translation().z() + w.object(object).model->bottom_z);
-  const double z = std::max({w.EefPos().z(), env_->table_z() + Clearance(g), top + 0.04 + hang});
+  const double z = std::max({w.EefPos().z(), env_->table_z() + kCarryHeight, top + 0.04 + hang});
   const Vector3d offset = pose.translation() - w.EefPos();
   Add(Vector3d(w.EefPos().x(), w.EefPos().y(), z), w.EefRot(), 1, 0.02, 30);
-  const Vector3d entry = Entry(g.object, g.target);
+  const Vector3d entry = Entry(g.target);
   if (entry.squaredNorm() > 0) {
     // line up in front of the opening with the object's underside just above the floor
     const Vector3d front = center - 0.2 * entry - offset;
@@ -372,7 +368,7 @@ void ScriptedExpert::PlanPlace(const tasks::Subgoal& g) {
   const double bottom = pose.translation().z() + w.object(object).model->bottom_z;
   const double lower = surface + 0.015 - bottom;  // eef displacement that puts it 1.5 cm above
   const Vector3d offset = pose.translation() - w.EefPos();
-  const Vector3d entry = Entry(g.object, g.target);
+  const Vector3d entry = Entry(g.target);
   if (entry.squaredNorm() > 0) {
     // slide in (stopping short of the back so the hand stays outside), set down, back out
     const Vector3d in = center - 0.04 * entry - offset;
@@ -593,7 +589,7 @@ void ScriptedExpert::Plan(int index) {
       PlanApproach(g);
       break;
     case SubgoalKind::kLift:
-      PlanLift(g);
+      PlanLift();
       break;
     case SubgoalKind::kMoveTo:
       PlanMoveTo(g);

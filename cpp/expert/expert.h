@@ -44,7 +44,7 @@ class ScriptedExpert {
   void Plan(int index);
   void PlanApproach(const tasks::Subgoal& g);
   void PlanArticulation(const tasks::Subgoal& g);
-  void PlanLift(const tasks::Subgoal& g);
+  void PlanLift();
   void PlanMoveTo(const tasks::Subgoal& g);
   void PlanPlace(const tasks::Subgoal& g);
   void PlanPush(const tasks::Subgoal& g);
@@ -60,9 +60,8 @@ class ScriptedExpert {
                           const Eigen::Vector3d& from, int ignore, double finger_span) const;
   // Where the held object's bottom must go for the target (object, site) and the target centre.
   void TargetSurface(const tasks::Subgoal& g, Eigen::Vector3d* center, double* surface) const;
-  double Clearance(const tasks::Subgoal& g) const;  // carry height above the table
   // Unit direction an object enters `target` along (zero: from above).
-  Eigen::Vector3d Entry(const std::string& object, const std::string& target) const;
+  Eigen::Vector3d Entry(const std::string& target) const;
 
   tasks::TaskEnv* env_;
   ExpertConfig config_;

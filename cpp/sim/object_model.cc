@@ -739,7 +739,6 @@ std::map<std::string, ObjectModel>* BuildRegistry() {
   auto* models = new std::map<std::string, ObjectModel>();
   for (const auto& build : builders) {
     ObjectModel m = build();
-    m.friction = 1.0;
     FinishZSpan(&m);
     const std::string name = m.category;
     models->emplace(name, std::move(m));

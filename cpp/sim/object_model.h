@@ -66,8 +66,8 @@ struct Site {
 };
 
 // A top-down grasp the scripted expert may use, in part 0's frame: the point between the finger
-// pads and the horizontal axis the fingers close along (any yaw about z is then chosen by IK when
-// `yaw_free`). `width` is the size between the pads (the gripper opens to 0.08).
+// pads and the horizontal axis the fingers close along (any direction about z when `yaw_free`,
+// the widest span then). `width` is the size between the pads (the gripper opens to 0.08).
 struct Grasp {
   Eigen::Vector3d point = Eigen::Vector3d::Zero();
   Eigen::Vector3d closing_axis = Eigen::Vector3d::UnitX();

@@ -340,7 +340,7 @@ void World::BuildRobot() {
   const Isometry3d link7_pose = kin.link[kArmDof];
   for (int f = 0; f < 2; ++f) {
     const double side = f == 0 ? 1.0 : -1.0;  // local y of the pad's inner face direction
-    const Isometry3d frame = FingerFrame(link7_pose, f, 0);
+    const Isometry3d frame = FingerFrame(link7_pose, 0);
     Part finger;
     finger.name = f == 0 ? "left_finger" : "right_finger";
     finger.mass = model_.finger_mass;
@@ -425,7 +425,7 @@ void World::SetArm(const Vector7d& q, double finger) {
   for (int f = 0; f < 2; ++f) {
     const double q_f = f == 0 ? std::abs(finger) : -std::abs(finger);
     SetBodyPose(fingers_[f],
-                FingerFrame(kin.link[kArmDof], f, q_f) * finger_body_to_frame_[f].inverse());
+                FingerFrame(kin.link[kArmDof], q_f) * finger_body_to_frame_[f].inverse());
   }
   Release();
   gripper_state_[0] = gripper_state_[1] = 0;
@@ -454,8 +454,8 @@ void World::SetJointPosition(int object, int joint, double q) {
   SetBodyPose(inst.bodies[j.part], inst.base_pose * motion * inst.body_to_part[j.part].inverse());
 }
 
-Isometry3d World::FingerFrame(const Isometry3d& link7_pose, int finger, double q) const {
-  (void)finger;  // both finger frames coincide at q = 0 and slide along their local y
+Isometry3d World::FingerFrame(const Isometry3d& link7_pose, double q) const {
+  // both finger frames coincide at q = 0 and slide along their local y
   Isometry3d frame = link7_pose * model_.link7_to_gripper;
   frame.translate(Vector3d(0, 0, 0.0524));
   frame.rotate(Eigen::AngleAxisd(M_PI / 2, Vector3d::UnitZ()));

@@ -99,7 +99,8 @@ class World {
   Eigen::Isometry3d ObjectPose(int object) const { return PartPose(object, 0); }
   Eigen::Vector3d ObjectVelocity(int object) const;
   double JointPosition(int object, int joint) const;
-  // Whether two objects touched in the last substep; `kRobot` and `kScenery` name the others.
+  // Whether two objects are in contact (as of the last substep; pairs of sleeping objects keep
+  // their flag); `kRobot` and `kScenery` name the robot and the static scenery.
   static constexpr int kRobot = -1, kScenery = -2;
   bool InContact(int a, int b) const;
   bool FingerTouching(int object) const;  // either pad touches it
@@ -124,7 +125,7 @@ class World {
   void ClearContactFlags(bool all);
   void UpdateSleep();
   dSpaceID SpaceFor(int owner);
-  Eigen::Isometry3d FingerFrame(const Eigen::Isometry3d& link7_pose, int finger, double q) const;
+  Eigen::Isometry3d FingerFrame(const Eigen::Isometry3d& link7_pose, double q) const;
   bool PhysicsHealthy() const;
   int ContactSlot(int owner) const { return owner + 2; }
 

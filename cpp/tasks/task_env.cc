@@ -122,7 +122,7 @@ void TaskEnv::BuildScene() {
   }
   world_->AddGroundPlane(0, 1.0);
 
-  // fixtures welded at their region's centre and mid yaw; objects start at the origin and are
+  // fixtures welded at their region's centre and mid yaw; objects start parked 2 m up and are
   // placed by SampleInitState
   for (const Entity& e : spec_.problem.fixtures) {
     if (IsTableName(e.category)) continue;
