@@ -266,9 +266,13 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
     }
     for (double t : turns) {
       const Matrix3d level = TopDown(AngleAxisd(t, Vector3d::UnitZ()) * axis, now);
-      // straight down, or leaning up to 45° about the jaw's long side, hand away from clutter
-      for (double tilt : {0.0, 0.4, -0.4, 0.8, -0.8}) {
-        const Matrix3d r = level * AngleAxisd(tilt, Vector3d::UnitY()).toRotationMatrix();
+      // straight down, or leaning up to 45° to move the hand away from clutter: about the
+      // gripper's y (along the jaw) or about the closing axis (across it; the pads still face
+      // each other horizontally)
+      for (int lean = 0; lean < 9; ++lean) {
+        const double tilt = lean == 0 ? 0.0 : ((lean - 1) % 4 < 2 ? 0.4 : 0.8) * (lean % 2 ? 1 : -1);
+        const Vector3d about = lean <= 4 ? Vector3d::UnitY() : Vector3d::UnitX();
+        const Matrix3d r = level * AngleAxisd(tilt, about).toRotationMatrix();
         const Vector3d pre = p - kPreGrasp * r.col(2);
         double clear = GripperClearance(p, r, pre, object, 0.06);
         if (place_on && entry.squaredNorm() == 0) {  // and where it will set the object down
