@@ -118,7 +118,26 @@ py::dict Observe(const TaskEnv& env) {
     p[6] = q.z();
   }
   obs["object_poses"] = poses;
+  std::vector<double> joints;
+  for (int i = 0; i < w.num_objects(); ++i) {
+    for (size_t j = 0; j < w.object(i).joints.size(); ++j) {
+      joints.push_back(w.JointPosition(i, static_cast<int>(j)));
+    }
+  }
+  obs["fixture_qpos"] = VectorArray(joints);
   return obs;
+}
+
+// "<object>/<joint>" for every articulation, in the order of obs["fixture_qpos"].
+std::vector<std::string> JointNames(const TaskEnv& env) {
+  std::vector<std::string> names;
+  const sim::World& w = env.world();
+  for (int i = 0; i < w.num_objects(); ++i) {
+    for (const sim::JointDef& j : w.object(i).model->joints) {
+      names.push_back(w.object(i).name + "/" + j.name);
+    }
+  }
+  return names;
 }
 
 }  // namespace
@@ -144,6 +163,7 @@ void InitSim(py::module_& m) {
                                }
                                return names;
                              })
+      .def_property_readonly("fixture_joint_names", [](Env& e) { return JointNames(e.env); })
       .def_property_readonly("table_z", [](Env& e) { return e.env.table_z(); })
       .def_property_readonly("robot_base",
                              [](Env& e) { return VectorArray(e.env.world().robot_base()); })

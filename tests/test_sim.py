@@ -53,7 +53,7 @@ def world():
 # ---- API shapes -----------------------------------------------------------------------------
 def test_observation_shapes_and_dtypes(world):
     obs = world.reset(init_state=0)
-    assert set(obs) == {*OBS_SHAPES, "object_poses"}
+    assert set(obs) == {*OBS_SHAPES, "object_poses", "fixture_qpos"}
     for key, shape in OBS_SHAPES.items():
         assert obs[key].shape == shape and obs[key].dtype == np.float64, key
     n = len(world.object_names)
@@ -67,6 +67,30 @@ def test_observation_shapes_and_dtypes(world):
     assert obs["eef_pos"][2] > world.table_z + 0.1
     assert np.linalg.norm(obs["eef_axis_angle"]) > 2.5
     assert 0 <= obs["gripper_qpos"][0] <= 0.04 and -0.04 <= obs["gripper_qpos"][1] <= 0
+    # the cabinet's three drawers and the stove knob, closed and off at init
+    assert world.fixture_joint_names == (
+        "wooden_cabinet_1/top_level",
+        "wooden_cabinet_1/middle_level",
+        "wooden_cabinet_1/bottom_level",
+        "flat_stove_1/button",
+    )
+    assert obs["fixture_qpos"].shape == (4,) and obs["fixture_qpos"].dtype == np.float64
+    np.testing.assert_allclose(obs["fixture_qpos"], 0, atol=0.006)
+
+
+def test_fixture_qpos_follows_the_drawer():
+    world = World("goal", 0)  # open the middle drawer of the cabinet
+    names = world.fixture_joint_names
+    middle = names.index("wooden_cabinet_1/middle_level")
+    expert = ScriptedExpert(world)
+    obs = world.reset(init_state=0)
+    start = obs["fixture_qpos"][middle]
+    while True:
+        action, _ = expert.act()
+        obs, info = world.step(action)
+        if info.done:
+            break
+    assert info.success and obs["fixture_qpos"][middle] < -0.14 < start
 
 
 def test_properties(world):
@@ -85,7 +109,7 @@ def test_step_info(world):
     assert not (info.success or info.truncated or info.physics_error or info.done)
     assert info.subgoal_index == 0 and info.subgoal == world.spec.subgoals[0]
     assert info.subgoal_done_steps == [-1] * len(world.spec.plan)
-    assert set(obs) == {*OBS_SHAPES, "object_poses"}
+    assert set(obs) == {*OBS_SHAPES, "object_poses", "fixture_qpos"}
 
 
 def test_episode_is_truncated_at_the_step_limit():
@@ -256,7 +280,7 @@ def test_degenerate_inputs_raise_instead_of_crashing():
     # a rotation too small to have an axis is no rotation
     _, info = world.step([0, 0, 0, 1e-320, 0, 0, 0])
     assert not info.physics_error
-    header, per_body = _core.WORLD_STATE_HEADER, _core.BODY_STATE_SIZE
+    header = _core.WORLD_STATE_HEADER
     good = world.get_state()
     cases = {
         "quaternion norm": (header + 3, 0.0),  # arm link 1's quaternion w, with x, y, z at ~0

@@ -60,6 +60,8 @@ class World:
         joint_pos       (7,)             arm joint angles (rad)
         object_poses    (num_objects, 7) position + quaternion (w, x, y, z) of each object
                                          origin, in `object_names` order (fixtures included)
+        fixture_qpos    (num_joints,)    drawer slides (m, negative = out), door and knob angles
+                                         (rad), in `fixture_joint_names` order
 
     and `step(action)` returns `(obs, StepInfo)`. One World is used by one thread at a time;
     separate Worlds step in parallel (the core releases the GIL).
@@ -91,6 +93,12 @@ class World:
     def object_names(self) -> tuple[str, ...]:
         """BDDL names of the rows of `obs["object_poses"]`."""
         return self._object_names
+
+    @property
+    def fixture_joint_names(self) -> tuple[str, ...]:
+        """ "object/joint" names of the entries of `obs["fixture_qpos"]`, e.g.
+        "wooden_cabinet_1/top_level"."""
+        return tuple(self._env.fixture_joint_names)
 
     @property
     def episode_step(self) -> int:
