@@ -96,8 +96,8 @@ class World:
 
     @property
     def fixture_joint_names(self) -> tuple[str, ...]:
-        """ "object/joint" names of the entries of `obs["fixture_qpos"]`, e.g.
-        "wooden_cabinet_1/top_level"."""
+        """Names of the entries of `obs["fixture_qpos"]` as object/joint, e.g.
+        wooden_cabinet_1/top_level."""
         return tuple(self._env.fixture_joint_names)
 
     @property
