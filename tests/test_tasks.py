@@ -149,5 +149,12 @@ def test_cli_tasks_json(capsys):
     data = json.loads(capsys.readouterr().out)
     assert len(data) == 40 and data[10]["suite"] == "object"
     assert data[10]["subgoals"][0] == "approach the alphabet soup"
+    assert data[10]["plan"][3] == {
+        "kind": "place",
+        "object": "alphabet_soup_1",
+        "target": "basket_1_contain_region",
+        "text": "place the alphabet soup in the basket",
+    }
+    assert data[10]["fixtures"] == ["floor"] and data[10]["categories"]["basket_1"] == "basket"
     assert main(["tasks", "--suite", "nowhere"]) == 2
     assert "unknown suite" in capsys.readouterr().err

@@ -60,7 +60,13 @@ class TaskSpec:
             "language": self.language,
             "max_steps": self.max_steps,
             "subgoals": list(self.subgoals),
+            "plan": [
+                {"kind": g.kind, "object": g.object, "target": g.target, "text": g.text}
+                for g in self.plan
+            ],
             "objects": [o for o, _ in self.objects],
+            "categories": dict(self.objects + self.fixtures),
+            "fixtures": [f for f, _ in self.fixtures],
             "goal": [list(g) for g in self.goal],
         }
 
