@@ -59,6 +59,18 @@ void ScriptedExpert::Add(const Vector3d& pos, const Matrix3d& rot, double grippe
   queue_.push_back(w);
 }
 
+void ScriptedExpert::Close(const Vector3d& pos, const Matrix3d& rot) {
+  // hold still and close until the grasp assist holds something (at most a second)
+  Add(pos, rot, 1, 1.0, 20);
+  queue_.back().min_steps = 4;
+  queue_.back().until_grasped = true;
+}
+
+void ScriptedExpert::Open(const Vector3d& pos, const Matrix3d& rot) {
+  Add(pos, rot, -1, 1.0, 6);  // the fingers need 6 steps to let go
+  queue_.back().min_steps = 6;
+}
+
 Matrix3d ScriptedExpert::TopDown(Vector3d closing, const Matrix3d& from) const {
   closing.z() = 0;
   const Vector3d down(0, 0, -1);
@@ -315,15 +327,7 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
 
 void ScriptedExpert::PlanLift() {
   const sim::World& w = env_->world();
-  Waypoint close;
-  close.pos = w.EefPos();
-  close.rot = w.EefRot();
-  close.gripper = 1;
-  close.tol = 1;
-  close.min_steps = 4;
-  close.max_steps = 20;
-  close.until_grasped = true;
-  queue_.push_back(close);
+  Close(w.EefPos(), w.EefRot());
   // back out the way the gripper came in (straight up for a vertical grasp), then rise
   const bool tilted = w.EefRot().col(2).z() > -0.99;
   const Vector3d back = w.EefPos() - (tilted ? 1.5 : 1.0) * kPreGrasp * w.EefRot().col(2);
@@ -378,28 +382,16 @@ void ScriptedExpert::PlanPlace(const tasks::Subgoal& g) {
     const Vector3d in = center - 0.04 * entry - offset;
     Add(Vector3d(in.x(), in.y(), w.EefPos().z()), w.EefRot(), 1, 0.008, 60);
     queue_.back().speed = 0.5;
-    Waypoint open;
-    open.pos = queue_.back().pos;
-    open.rot = w.EefRot();
-    open.gripper = -1;
-    open.tol = 1;
-    open.min_steps = open.max_steps = 6;
-    queue_.push_back(open);
-    Add(open.pos - 0.18 * entry, w.EefRot(), -1, 0.015, 40);
-    Add(open.pos - 0.18 * entry + Vector3d(0, 0, 0.12), w.EefRot(), -1, 0.02, 30);
+    const Vector3d at = queue_.back().pos;
+    Open(at, w.EefRot());
+    Add(at - 0.18 * entry, w.EefRot(), -1, 0.015, 40);
+    Add(at - 0.18 * entry + Vector3d(0, 0, 0.12), w.EefRot(), -1, 0.02, 30);
     return;
   }
   Vector3d down(center.x() - offset.x(), center.y() - offset.y(), w.EefPos().z() + lower);
   Add(down, w.EefRot(), 1, 0.008, 50);
   queue_.back().speed = 0.5;
-  Waypoint open;
-  open.pos = down;
-  open.rot = w.EefRot();
-  open.gripper = -1;
-  open.tol = 1;
-  open.min_steps = 6;
-  open.max_steps = 6;
-  queue_.push_back(open);
+  Open(down, w.EefRot());
   Add(down + Vector3d(0, 0, 0.10), w.EefRot(), -1, 0.02, 30);
 }
 
@@ -440,28 +432,16 @@ void ScriptedExpert::PlanPush(const tasks::Subgoal& g) {
       best_path = {corner, target};
     }
   }
-  Waypoint close;
-  close.pos = w.EefPos();
-  close.rot = w.EefRot();
-  close.gripper = 1;
-  close.tol = 1;
-  close.min_steps = 4;
-  close.max_steps = 20;
-  close.until_grasped = true;
-  queue_.push_back(close);
+  Close(w.EefPos(), w.EefRot());
   const Vector3d offset = w.EefPos() - start;
   const Vector3d lift(0, 0, 0.008);  // just clear of the table: friction would break the grasp
   for (const Vector3d& p : best_path) {
     Add(Vector3d(p.x(), p.y(), start.z()) + offset + lift, w.EefRot(), 1, 0.008, 80);
     queue_.back().speed = 0.5;
   }
-  Waypoint open = close;
-  open.pos = queue_.back().pos;
-  open.gripper = -1;
-  open.until_grasped = false;
-  open.min_steps = open.max_steps = 6;
-  queue_.push_back(open);
-  Add(open.pos + Vector3d(0, 0, 0.1), w.EefRot(), -1, 0.02, 30);
+  const Vector3d at = queue_.back().pos;
+  Open(at, w.EefRot());
+  Add(at + Vector3d(0, 0, 0.1), w.EefRot(), -1, 0.02, 30);
 }
 
 void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
@@ -502,26 +482,12 @@ void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
       queue_.back().speed = 0.5;
       return;
     }
-    Waypoint close;
-    close.pos = w.EefPos();
-    close.rot = rot;
-    close.gripper = 1;
-    close.tol = 1;
-    close.min_steps = 4;
-    close.max_steps = 20;
-    close.until_grasped = true;
-    queue_.push_back(close);
+    Close(w.EefPos(), rot);
     // pull straight along the slide, holding the orientation the hand has on the handle
     Add(w.EefPos() + 0.17 * out, w.EefRot(), 1, 0.01, 80);
     queue_.back().speed = 0.4;
-    Waypoint open = close;
-    open.rot = w.EefRot();
-    open.pos = w.EefPos() + 0.17 * out;
-    open.gripper = -1;
-    open.until_grasped = false;
-    open.min_steps = open.max_steps = 6;
-    queue_.push_back(open);
-    Add(open.pos + 0.08 * out, w.EefRot(), -1, 0.02, 30);
+    Open(w.EefPos() + 0.17 * out, w.EefRot());
+    Add(w.EefPos() + 0.25 * out, w.EefRot(), -1, 0.02, 30);
     return;
   }
 
@@ -535,24 +501,11 @@ void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
       queue_.back().speed = 0.5;
       return;
     }
-    Waypoint close;
-    close.pos = w.EefPos();
-    close.rot = rot;
-    close.gripper = 1;
-    close.tol = 1;
-    close.min_steps = 4;
-    close.max_steps = 20;
-    close.until_grasped = true;
-    queue_.push_back(close);
+    Close(w.EefPos(), rot);
     const Matrix3d twisted = AngleAxisd(1.2, Vector3d::UnitZ()).toRotationMatrix() * rot;
     Add(w.EefPos(), twisted, 1, 0.01, 50);
     queue_.back().speed = 0.4;
-    Waypoint open = close;
-    open.rot = twisted;
-    open.gripper = -1;
-    open.until_grasped = false;
-    open.min_steps = open.max_steps = 6;
-    queue_.push_back(open);
+    Open(w.EefPos(), twisted);
     Add(w.EefPos() + Vector3d(0, 0, 0.1), twisted, -1, 0.02, 30);
     return;
   }

@@ -50,6 +50,8 @@ class ScriptedExpert {
   void PlanPush(const tasks::Subgoal& g);
   void Add(const Eigen::Vector3d& pos, const Eigen::Matrix3d& rot, double gripper,
            double tol = 0.008, int max_steps = 60);
+  void Close(const Eigen::Vector3d& pos, const Eigen::Matrix3d& rot);  // grip in place
+  void Open(const Eigen::Vector3d& pos, const Eigen::Matrix3d& rot);   // let go in place
   // The grasp frame for a horizontal closing axis, rotated as little as possible from `from`.
   Eigen::Matrix3d TopDown(Eigen::Vector3d closing, const Eigen::Matrix3d& from) const;
   bool Reachable(const Eigen::Vector3d& pos, const Eigen::Matrix3d& rot) const;
