@@ -18,26 +18,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
 
 import numpy as np
 import torch
+from machine import describe
 
 import hiroc
 from hiroc.rl import ppo_clip_loss
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__}, hiroc {hiroc.__version__}"
 
 
 def best_time(fn, repeat: int) -> float:
@@ -180,7 +170,8 @@ def main() -> int:
     args = parser.parse_args()
     n, (b, t), repeat = (100_000, (8, 560), 2) if args.quick else (1_000_000, (64, 2240), 5)
     torch.manual_seed(0)
-    print(f"machine: {machine()}")
+    host = describe(f"torch {torch.__version__}")
+    print(f"machine: {host}")
     rows = bench_tokenizer(n, repeat)
     loss_rows, extra = bench_loss(b, t, repeat)
     rows += loss_rows
@@ -203,7 +194,11 @@ def main() -> int:
     )
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"rows": rows, **extra, "machine": machine()}, f, indent=2)
+            json.dump(
+                {"rows": rows, **extra, "machine": host},
+                f,
+                indent=2,
+            )
     return 0
 
 

@@ -15,13 +15,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 
 import numpy as np
+from machine import describe
 
-import hiroc
 from hiroc import _core
 from hiroc.sim import ScriptedExpert, World, run_expert_episode
 from hiroc.tasks import BDDL_ROOT, SUITES
@@ -29,29 +27,33 @@ from hiroc.tasks import BDDL_ROOT, SUITES
 TARGETS = {"spatial": 1000.0, "long": 500.0}
 
 
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, numpy {np.__version__}, hiroc {hiroc.__version__}"
-
-
-def random_rate(suite: str, task_id: int, steps: int) -> float:
-    """Steps per second of the C++ env under random actions, resets included."""
-    world = World(suite, task_id)  # for its init states
+def random_rate(suite: str, task_id: int, steps: int, python_api: bool) -> float:
+    """Steps per second under random actions, resets included: through the C++ TaskEnv from a
+    tight loop, or (`python_api`) through World.step with its validation and observation dicts.
+    Both see the same actions."""
+    world = World(suite, task_id)
     env = _core.TaskEnv(suite, task_id, str(BDDL_ROOT))
     actions = np.random.default_rng(task_id).uniform(-1, 1, (steps, 7))
+
+    def reset(episode: int) -> None:
+        if python_api:
+            world.reset(init_state=episode)
+        else:
+            env.reset(world.init_state(episode))
+
+    def step(action: np.ndarray) -> bool:
+        if python_api:
+            return world.step(action)[1].done
+        success, truncated, _, _ = env.step(action)
+        return success or truncated
+
     episode = 0
-    env.reset(world.init_state(episode))
+    reset(episode)
     t0 = time.perf_counter()
     for a in actions:
-        success, truncated, _, _ = env.step(a)
-        if success or truncated:
+        if step(a):
             episode = (episode + 1) % world.num_init_states
-            env.reset(world.init_state(episode))
+            reset(episode)
     return steps / (time.perf_counter() - t0)
 
 
@@ -68,28 +70,14 @@ def expert_rate(suite: str, task_id: int, episodes: int) -> tuple[float, int]:
     return steps / (time.perf_counter() - t0), successes
 
 
-def world_rate(suite: str, task_id: int, steps: int) -> float:
-    """Steps per second of World.step (validation and observation dicts included)."""
-    world = World(suite, task_id)
-    actions = np.random.default_rng(task_id).uniform(-1, 1, (steps, 7))
-    episode = 0
-    world.reset(init_state=episode)
-    t0 = time.perf_counter()
-    for a in actions:
-        _, info = world.step(a)
-        if info.done:
-            episode = (episode + 1) % world.num_init_states
-            world.reset(init_state=episode)
-    return steps / (time.perf_counter() - t0)
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="two scenes per suite, few steps")
     parser.add_argument("--json", help="also write the results here")
     args = parser.parse_args()
     task_ids, steps, episodes = ([0, 5], 300, 1) if args.quick else (list(range(10)), 2000, 2)
-    print(f"machine: {machine()}")
+    host = describe(f"numpy {np.__version__}")
+    print(f"machine: {host}")
     print(
         f"single thread; {len(task_ids)} scene(s) per suite, {steps} random steps and "
         f"{episodes} expert episode(s) each\n"
@@ -102,9 +90,9 @@ def main() -> int:
     print("-" * len(header))
     rows = []
     for suite in SUITES:
-        rand = float(np.mean([random_rate(suite, t, steps) for t in task_ids]))
+        rand = float(np.mean([random_rate(suite, t, steps, False) for t in task_ids]))
         expert = [expert_rate(suite, t, episodes) for t in task_ids]
-        wrapped = float(np.mean([world_rate(suite, t, steps // 2) for t in task_ids]))
+        wrapped = float(np.mean([random_rate(suite, t, steps, True) for t in task_ids]))
         exp_rate = float(np.mean([e[0] for e in expert]))
         ok = sum(e[1] for e in expert)
         target = TARGETS.get(suite)
@@ -128,7 +116,11 @@ def main() -> int:
         )
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"rows": rows, "machine": machine(), "quick": args.quick}, f, indent=2)
+            json.dump(
+                {"rows": rows, "machine": host, "quick": args.quick},
+                f,
+                indent=2,
+            )
     return 0
 
 

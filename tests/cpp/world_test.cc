@@ -160,6 +160,7 @@ TEST(World, StateRoundTripIsExactAndRestoredRunsRepeatTheOriginal) {
 }
 
 TEST(World, ParallelWorldsMatchASequentialRun) {
+  // three worlds stepping at once in three threads: each follows its sequential run bit for bit
   constexpr int kSteps = 40;
   const Trajectory reference = RunFixedActions(MakeTableWorld(true).get(), 0, kSteps);
   const Trajectory reference_c = RunFixedActions(MakeTableWorld(true).get(), 2, kSteps);
@@ -179,42 +180,6 @@ TEST(World, ParallelWorldsMatchASequentialRun) {
   thread_c.join();
   ASSERT_EQ(ta.states.size(), reference.states.size());
   ASSERT_EQ(tb.states.size(), reference.states.size());
-  for (int s = 0; s < kSteps; ++s) {
-    EXPECT_EQ(StateDiff(ta.states[s], reference.states[s]), "") << "thread A, step " << s;
-    EXPECT_EQ(StateDiff(tb.states[s], reference.states[s]), "") << "thread B, step " << s;
-    EXPECT_EQ(StateDiff(tc.states[s], reference_c.states[s]), "") << "thread C, step " << s;
-  }
-  EXPECT_NE(StateDiff(tc.states.back(), reference.states.back()), "");
-}
-
-TEST(World, WorldsSteppedFromSeveralThreadsMatchASequentialRun) {
-  // Three worlds, each stepped in its own thread, one Step at a time under a lock (ODE's step is
-  // not re-entrant, see above): interleaving and the thread that steps must not matter.
-  constexpr int kSteps = 40;
-  const Trajectory reference = RunFixedActions(MakeTableWorld(true).get(), 0, kSteps);
-  const Trajectory reference_c = RunFixedActions(MakeTableWorld(true).get(), 2, kSteps);
-  const auto a = MakeTableWorld(true), b = MakeTableWorld(true), c = MakeTableWorld(true);
-  std::mutex step_lock;
-  auto threaded = [&](World* world, int variant, Trajectory* out) {
-    double action[7];
-    for (int s = 0; s < kSteps; ++s) {
-      TestAction(100 + s, variant, action);
-      {
-        std::lock_guard<std::mutex> lock(step_lock);
-        world->Step(action);
-      }
-      out->eef.push_back(world->EefPos());
-      out->states.push_back(State(*world));
-      std::this_thread::yield();
-    }
-  };
-  Trajectory ta, tb, tc;
-  std::thread thread_a(threaded, a.get(), 0, &ta);
-  std::thread thread_b(threaded, b.get(), 0, &tb);
-  std::thread thread_c(threaded, c.get(), 2, &tc);
-  thread_a.join();
-  thread_b.join();
-  thread_c.join();
   for (int s = 0; s < kSteps; ++s) {
     EXPECT_EQ(StateDiff(ta.states[s], reference.states[s]), "") << "thread A, step " << s;
     EXPECT_EQ(StateDiff(tb.states[s], reference.states[s]), "") << "thread B, step " << s;
