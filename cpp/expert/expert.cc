@@ -309,7 +309,6 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   }
   // an unreachable best grasp is still tried: the OSC gets as close as it can
   if (!std::isfinite(best)) throw std::logic_error(m.category + ": no grasp fits the gripper");
-  grasp_point_ = point;
   // travel above everything movable, then come in along the gripper's axis
   double travel = w.EefPos().z();
   for (int o = 0; o < w.num_objects(); ++o) {
@@ -420,9 +419,7 @@ void ScriptedExpert::PlanPush(const tasks::Subgoal& g) {
           const Isometry3d pose = w.PartPose(o, static_cast<int>(part));
           for (const sim::Shape& sh : m.parts[part].shapes) {
             const Vector3d c = pose * sh.pos;
-            const double r = sh.type == sim::ShapeType::kBox ? std::hypot(sh.size.x(), sh.size.y())
-                                                             : sh.size.x();
-            clear = std::min(clear, (c - p).head<2>().norm() - r - radius);
+            clear = std::min(clear, (c - p).head<2>().norm() - sim::PlanRadius(sh) - radius);
           }
         }
       }

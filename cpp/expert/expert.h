@@ -71,7 +71,6 @@ class ScriptedExpert {
   std::deque<Waypoint> queue_;
   int subgoal_ = -1;
   int steps_ = 0;
-  Eigen::Vector3d grasp_point_ = Eigen::Vector3d::Zero();
 };
 
 }  // namespace hiroc::expert

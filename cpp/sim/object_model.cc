@@ -753,6 +753,11 @@ const std::map<std::string, ObjectModel>& Registry() {
 
 }  // namespace
 
+double PlanRadius(const Shape& shape) {
+  return shape.type == ShapeType::kBox ? std::hypot(shape.size.x(), shape.size.y())
+                                       : shape.size.x();
+}
+
 const Site* ObjectModel::FindSite(const std::string& name) const {
   for (const Site& s : sites) {
     if (s.name == name) return &s;

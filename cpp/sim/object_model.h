@@ -23,6 +23,10 @@ struct Shape {
   Eigen::Quaterniond rot = Eigen::Quaterniond::Identity();
 };
 
+// Radius of the plan-view circle around a shape's centre that holds it when it stands level (a
+// box's half diagonal in x-y, a capsule's or sphere's radius): clearance checks use it.
+double PlanRadius(const Shape& shape);
+
 // What the renderer draws for a part: a named mesh kind and a base colour or texture name.
 struct Appearance {
   std::string mesh;              // e.g. "bowl", "box", "can", "plate", "cabinet_drawer"

@@ -32,9 +32,7 @@ double Footprint(const ObjectModel& m) {
   double r = 0;
   for (const sim::Part& part : m.parts) {
     for (const sim::Shape& s : part.shapes) {
-      const double extent = s.type == sim::ShapeType::kBox ? std::hypot(s.size.x(), s.size.y())
-                                                           : s.size.x();
-      r = std::max(r, std::hypot(s.pos.x(), s.pos.y()) + extent);
+      r = std::max(r, std::hypot(s.pos.x(), s.pos.y()) + sim::PlanRadius(s));
     }
   }
   return r;
