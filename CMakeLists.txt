@@ -30,8 +30,10 @@ if(HIROC_BUILD_PYTHON)
     bindings/tokenize.cc
     bindings/rl.cc
     bindings/tasks.cc
-    bindings/sim.cc)
-  target_link_libraries(_core PRIVATE hiroc_tokenize hiroc_rl hiroc_tasks hiroc_expert)
+    bindings/sim.cc
+    bindings/vec.cc
+    bindings/render.cc)
+  target_link_libraries(_core PRIVATE hiroc_tokenize hiroc_rl hiroc_tasks hiroc_expert hiroc_vec)
   hiroc_target_options(_core)
   install(TARGETS _core DESTINATION hiroc)
 endif()

@@ -11,6 +11,8 @@ void InitTokenize(py::module_& m);
 void InitRl(py::module_& m);
 void InitTasks(py::module_& m);
 void InitSim(py::module_& m);
+void InitVec(py::module_& m);
+void InitRender(py::module_& m);
 }  // namespace hiroc
 
 PYBIND11_MODULE(_core, m) {
@@ -21,4 +23,6 @@ PYBIND11_MODULE(_core, m) {
   hiroc::InitRl(m);
   hiroc::InitTasks(m);
   hiroc::InitSim(m);
+  hiroc::InitVec(m);
+  hiroc::InitRender(m);
 }

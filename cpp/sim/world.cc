@@ -36,7 +36,25 @@ struct GeomInfo {
   double friction = 1.0;
   dBodyID body = nullptr;
   int index = 0;  // creation order: contacts are processed in this order, not ODE's list order
+  const Appearance* look = nullptr;
 };
+
+const Appearance& RobotLinkLook() {
+  static const Appearance look{"panda_link", {0.9f, 0.9f, 0.88f}, "plastic"};
+  return look;
+}
+const Appearance& RobotHandLook() {
+  static const Appearance look{"panda_hand", {0.2f, 0.2f, 0.22f}, "plastic"};
+  return look;
+}
+const Appearance& FingerPadLook() {
+  static const Appearance look{"finger_pad", {0.05f, 0.05f, 0.05f}, ""};
+  return look;
+}
+const Appearance& TableLook() {
+  static const Appearance look{"table", {0.62f, 0.46f, 0.3f}, "table"};
+  return look;
+}
 
 namespace {
 
@@ -249,6 +267,14 @@ dGeomID World::AddShape(const Shape& shape, dBodyID body, const Isometry3d& fram
   dGeomSetCollideBits(g, category == kStaticBit  ? kRobotBit | kObjectBit
                          : category == kRobotBit ? kStaticBit | kObjectBit
                                                  : kStaticBit | kRobotBit | kObjectBit);
+  VisualShape visual;
+  visual.frame = body ? frame_in_body * local : world * local;
+  visual.shape = shape;
+  visual.shape.pos.setZero();
+  visual.shape.rot.setIdentity();
+  visual.owner = info.owner;
+  visual.look = info.look;
+  visuals_.push_back({body, visual});
   info.body = body;
   info.index = static_cast<int>(geom_infos_.size());
   geom_infos_.push_back(std::make_unique<GeomInfo>(info));
@@ -256,9 +282,11 @@ dGeomID World::AddShape(const Shape& shape, dBodyID body, const Isometry3d& fram
   return g;
 }
 
-void World::AddStaticBox(const Vector3d& half, const Vector3d& center, double friction) {
+void World::AddStaticBox(const Vector3d& half, const Vector3d& center, double friction,
+                         const Appearance& look) {
   GeomInfo info;
   info.friction = friction;
+  info.look = &look;
   AddShape(Box(half, Vector3d::Zero()), nullptr, Isometry3d::Identity(),
            Isometry3d(Eigen::Translation3d(center)), info);
 }
@@ -280,6 +308,7 @@ void World::PlaceRobot(const Vector3d& base_pos, bool mounted) {
   base_ = Isometry3d(Eigen::Translation3d(base_pos));
   GeomInfo robot;
   robot.owner = kRobot;
+  robot.look = &RobotLinkLook();
   // link0 and the pedestal are static (PANDA.md §5: mount boxes in the base frame)
   AddShape(Capsule(0.09, 0.03, {0, 0, 0.1}, Quaterniond::Identity()), nullptr,
            Isometry3d::Identity(), base_, robot);
@@ -305,6 +334,7 @@ void World::BuildRobot() {
   const std::vector<LinkShape> shapes = ArmShapes();
   GeomInfo robot;
   robot.owner = kRobot;
+  robot.look = &RobotLinkLook();
   for (int l = 1; l <= kArmDof; ++l) {
     const LinkInertia& li = l == kArmDof ? model_.link7_without_fingers : model_.links[l];
     dMass m;
@@ -332,6 +362,7 @@ void World::BuildRobot() {
   }
   // hand: a box across the finger axis (robosuite's right_gripper frame: fingers slide along x)
   const Isometry3d link7_com_inv = link_com_.back().inverse();
+  robot.look = &RobotHandLook();
   AddShape(Box({0.1, 0.03, 0.028}, {0, 0, 0.03}), links_.back(),
            link7_com_inv * model_.link7_to_gripper, Isometry3d::Identity(), robot);
 
@@ -350,8 +381,10 @@ void World::BuildRobot() {
     GeomInfo info = robot;
     info.friction = config_.finger_friction;
     info.finger = f;
+    info.look = &FingerPadLook();
     AddShape(finger.shapes[0], fingers_[f], finger_body_to_frame_[f], Isometry3d::Identity(), info);
     info.finger = -1;
+    info.look = &RobotLinkLook();
     AddShape(finger.shapes[1], fingers_[f], finger_body_to_frame_[f], Isometry3d::Identity(), info);
     dJointID slider = dJointCreateSlider(world_, nullptr);
     dJointAttach(slider, fingers_[f], links_.back());
@@ -387,6 +420,7 @@ int World::AddObject(const std::string& name, const ObjectModel& model, const Is
       dynamic_bodies_.push_back(body);
       rest_count_.push_back(0);
     }
+    info.look = &part.appearance;
     for (const Shape& s : part.shapes) AddShape(s, body, body_to_part, pose, info);
     inst.bodies.push_back(body);
     inst.body_to_part.push_back(body_to_part);
@@ -483,6 +517,21 @@ Isometry3d World::PartPose(int object, int part) const {
   dBodyID body = inst.bodies.at(part);
   if (!body) return inst.base_pose;
   return BodyPose(body) * inst.body_to_part[part];
+}
+
+Isometry3d World::DynamicBodyPose(int body) const { return BodyPose(dynamic_bodies_.at(body)); }
+
+std::vector<VisualShape> World::VisualShapes() const {
+  std::vector<VisualShape> out;
+  out.reserve(visuals_.size());
+  for (const auto& [body, visual] : visuals_) {
+    out.push_back(visual);
+    if (body) {
+      const auto it = std::find(dynamic_bodies_.begin(), dynamic_bodies_.end(), body);
+      out.back().body = static_cast<int>(it - dynamic_bodies_.begin());
+    }
+  }
+  return out;
 }
 
 Vector3d World::ObjectVelocity(int object) const {

@@ -46,6 +46,23 @@ struct ObjectInstance {
 
 struct GeomInfo;
 
+// A collision shape as the renderer draws it: fixed to dynamic body `body` (the state's body order)
+// at `frame`, or static (body -1, `frame` its world pose). `owner` is the object index, kRobot or
+// kScenery (segmentation); `look` says how it appears.
+struct VisualShape {
+  int body = -1;
+  Eigen::Isometry3d frame = Eigen::Isometry3d::Identity();
+  Shape shape;
+  int owner = -2;
+  const Appearance* look = nullptr;
+};
+
+// How the robot and the default table look (the renderer's materials key on `texture`).
+const Appearance& RobotLinkLook();
+const Appearance& RobotHandLook();
+const Appearance& FingerPadLook();
+const Appearance& TableLook();
+
 class World {
  public:
   explicit World(const WorldConfig& config = {});
@@ -55,7 +72,8 @@ class World {
 
   // ---- scene building (before the first Step) ----
   void PlaceRobot(const Eigen::Vector3d& base_pos, bool mounted);
-  void AddStaticBox(const Eigen::Vector3d& half, const Eigen::Vector3d& center, double friction);
+  void AddStaticBox(const Eigen::Vector3d& half, const Eigen::Vector3d& center, double friction,
+                    const Appearance& look = TableLook());
   void AddGroundPlane(double z, double friction);
   int AddObject(const std::string& name, const ObjectModel& model, const Eigen::Isometry3d& pose);
 
@@ -109,6 +127,11 @@ class World {
   const WorldConfig& config() const { return config_; }
   const Eigen::Vector3d& robot_base() const { return base_pos_; }
 
+  // ---- rendering ----
+  std::vector<VisualShape> VisualShapes() const;
+  int num_bodies() const { return static_cast<int>(dynamic_bodies_.size()); }
+  Eigen::Isometry3d DynamicBodyPose(int body) const;  // world pose of a state-order body
+
  private:
   void BuildRobot();
   dGeomID AddShape(const Shape& shape, dBodyID body, const Eigen::Isometry3d& frame_in_body,
@@ -138,6 +161,7 @@ class World {
   std::vector<dSpaceID> spaces_;  // per owner slot
   dJointGroupID contacts_ = nullptr;
   std::vector<std::unique_ptr<GeomInfo>> geom_infos_;
+  std::vector<std::pair<dBodyID, VisualShape>> visuals_;  // body resolved by VisualShapes()
 
   Eigen::Vector3d base_pos_ = Eigen::Vector3d::Zero();
   Eigen::Isometry3d base_ = Eigen::Isometry3d::Identity();

@@ -7,7 +7,9 @@ hierarchical GRPO. The hot paths (tokenizer, GRPO advantage and loss) run in the
 
 from importlib.metadata import PackageNotFoundError, version
 
+from hiroc import envs
 from hiroc._core import get_num_threads, set_num_threads
+from hiroc.envs import make_env, make_vec_env
 from hiroc.tokenizer import ActionTokenizer
 
 try:
@@ -15,4 +17,12 @@ try:
 except PackageNotFoundError:  # running from a source tree without installing
     __version__ = "0.0.0+unknown"
 
-__all__ = ["ActionTokenizer", "__version__", "get_num_threads", "set_num_threads"]
+__all__ = [
+    "ActionTokenizer",
+    "__version__",
+    "envs",
+    "get_num_threads",
+    "make_env",
+    "make_vec_env",
+    "set_num_threads",
+]

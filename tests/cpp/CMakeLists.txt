@@ -13,3 +13,8 @@ foreach(name task_spec_test task_env_test expert_test)
   target_compile_definitions(${name} PRIVATE
     HIROC_BDDL_ROOT="${PROJECT_SOURCE_DIR}/python/hiroc/assets/libero/bddl")
 endforeach()
+
+add_executable(sensor_noise_test sensor_noise_test.cc)
+target_link_libraries(sensor_noise_test PRIVATE hiroc_imgproc GTest::gtest_main)
+hiroc_target_options(sensor_noise_test)
+gtest_discover_tests(sensor_noise_test)

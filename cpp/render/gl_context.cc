@@ -1,0 +1,212 @@
+// OSMesa and EGL contexts opened with dlopen. Only the few entry points and enums used here are
+// declared, so building needs neither osmesa.h nor a particular Mesa version.
+#include "cpp/render/gl_context.h"
+
+#include <dlfcn.h>
+
+#include <cstdlib>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace hiroc::render {
+namespace {
+
+void* OpenFirst(const std::vector<const char*>& names, std::string* error) {
+  for (const char* n : names) {
+    if (void* h = dlopen(n, RTLD_NOW | RTLD_LOCAL)) return h;
+    *error += std::string(error->empty() ? "" : "; ") + dlerror();
+  }
+  return nullptr;
+}
+
+template <typename Fn>
+Fn Symbol(void* lib, const char* name) {
+  void* p = dlsym(lib, name);
+  if (!p) throw std::runtime_error(std::string("GL library lacks ") + name);
+  return reinterpret_cast<Fn>(p);
+}
+
+// ---- OSMesa (enums from GL/osmesa.h) ----
+constexpr int kOsmesaFormat = 0x22, kOsmesaDepthBits = 0x30, kOsmesaStencilBits = 0x31,
+              kOsmesaProfile = 0x33, kOsmesaCoreProfile = 0x34, kOsmesaMajor = 0x36,
+              kOsmesaMinor = 0x37, kGlRgba = 0x1908, kGlUnsignedByte = 0x1401, kGlRenderer = 0x1F01;
+
+class OsmesaContext : public GlContext {
+ public:
+  OsmesaContext() {
+    std::string error;
+    lib_ = OpenFirst({"libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so"}, &error);
+    if (!lib_) {
+      throw std::runtime_error("OSMesa is not installed (" + error +
+                               "). Install it (Debian/Ubuntu: apt-get install libosmesa6) or use "
+                               "the EGL backend (HIROC_GL=egl).");
+    }
+    create_ = Symbol<CreateFn>(lib_, "OSMesaCreateContextAttribs");
+    make_current_ = Symbol<MakeCurrentFn>(lib_, "OSMesaMakeCurrent");
+    destroy_ = Symbol<DestroyFn>(lib_, "OSMesaDestroyContext");
+    get_proc_ = Symbol<GetProcFn>(lib_, "OSMesaGetProcAddress");
+    const int attribs[] = {kOsmesaFormat, kGlRgba, kOsmesaDepthBits, 0, kOsmesaStencilBits, 0,
+                           kOsmesaProfile, kOsmesaCoreProfile, kOsmesaMajor, 3, kOsmesaMinor, 3,
+                           0};
+    ctx_ = create_(attribs, nullptr);
+    if (!ctx_) throw std::runtime_error("OSMesa could not create an OpenGL 3.3 core context");
+    MakeCurrent();
+  }
+  ~OsmesaContext() override {
+    if (ctx_) destroy_(ctx_);
+    // the library stays loaded: Mesa keeps per-process state that does not survive dlclose
+  }
+  // rendering goes to our own framebuffer object; OSMesa only needs some buffer to be current
+  void MakeCurrent() override {
+    if (!make_current_(ctx_, pixel_, kGlUnsignedByte, 1, 1)) {
+      throw std::runtime_error("OSMesaMakeCurrent failed");
+    }
+  }
+  void* GetProcAddress(const char* name) const override {
+    return reinterpret_cast<void*>(get_proc_(name));
+  }
+  std::string name() const override {
+    using GetStringFn = const unsigned char* (*)(unsigned);
+    auto get_string = reinterpret_cast<GetStringFn>(GetProcAddress("glGetString"));
+    const unsigned char* r = get_string ? get_string(kGlRenderer) : nullptr;
+    return std::string("osmesa (") + (r ? reinterpret_cast<const char*>(r) : "?") + ")";
+  }
+
+ private:
+  using CreateFn = void* (*)(const int*, void*);
+  using MakeCurrentFn = unsigned char (*)(void*, void*, unsigned, int, int);
+  using DestroyFn = void (*)(void*);
+  using GetProcFn = void (*(*)(const char*))();
+  void* lib_ = nullptr;
+  void* ctx_ = nullptr;
+  CreateFn create_ = nullptr;
+  MakeCurrentFn make_current_ = nullptr;
+  DestroyFn destroy_ = nullptr;
+  GetProcFn get_proc_ = nullptr;
+  unsigned char pixel_[4] = {};
+};
+
+// ---- EGL (enums from EGL/egl.h and eglext.h) ----
+constexpr int kEglNone = 0x3038, kEglRenderableType = 0x3040, kEglOpenglBit = 0x0008,
+              kEglSurfaceType = 0x3033, kEglOpenglApi = 0x30A2, kEglMajor = 0x3098,
+              kEglMinor = 0x30FB, kEglProfileMask = 0x30FD, kEglCoreProfileBit = 0x0001,
+              kEglPlatformDevice = 0x313F, kEglPlatformSurfaceless = 0x31DD;
+
+class EglContext : public GlContext {
+ public:
+  EglContext() {
+    std::string error;
+    lib_ = OpenFirst({"libEGL.so.1", "libEGL.so"}, &error);
+    if (!lib_) {
+      throw std::runtime_error("EGL is not installed (" + error +
+                               "). Install it (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 "
+                               "libgl1-mesa-dri) or use the OSMesa backend (HIROC_GL=osmesa).");
+    }
+    get_proc_ = Symbol<GetProcFn>(lib_, "eglGetProcAddress");
+    auto initialize = Symbol<unsigned (*)(void*, int*, int*)>(lib_, "eglInitialize");
+    auto choose = Symbol<unsigned (*)(void*, const int*, void**, int, int*)>(lib_, "eglChooseConfig");
+    auto bind_api = Symbol<unsigned (*)(unsigned)>(lib_, "eglBindAPI");
+    auto create = Symbol<void* (*)(void*, void*, void*, const int*)>(lib_, "eglCreateContext");
+    make_current_ = Symbol<MakeCurrentFn>(lib_, "eglMakeCurrent");
+    destroy_ = Symbol<unsigned (*)(void*, void*)>(lib_, "eglDestroyContext");
+    terminate_ = Symbol<unsigned (*)(void*)>(lib_, "eglTerminate");
+    auto platform_display = reinterpret_cast<void* (*)(unsigned, void*, const int*)>(
+        get_proc_("eglGetPlatformDisplayEXT"));
+    auto query_devices =
+        reinterpret_cast<unsigned (*)(int, void**, int*)>(get_proc_("eglQueryDevicesEXT"));
+    if (!platform_display) throw std::runtime_error("EGL lacks eglGetPlatformDisplayEXT");
+    // a GPU's EGL device first, then Mesa's surfaceless platform (llvmpipe)
+    std::vector<std::pair<unsigned, void*>> candidates;
+    void* devices[8];
+    int num_devices = 0;
+    if (query_devices && query_devices(8, devices, &num_devices)) {
+      for (int i = 0; i < num_devices; ++i) candidates.push_back({kEglPlatformDevice, devices[i]});
+    }
+    candidates.push_back({kEglPlatformSurfaceless, nullptr});
+    for (const auto& [platform, native] : candidates) {
+      void* d = platform_display(platform, native, nullptr);
+      int major = 0, minor = 0;
+      if (d && initialize(d, &major, &minor)) {
+        display_ = d;
+        break;
+      }
+    }
+    if (!display_) throw std::runtime_error("EGL found no usable display (device or surfaceless)");
+    const int config_attribs[] = {kEglRenderableType, kEglOpenglBit, kEglSurfaceType, 0, kEglNone};
+    void* config = nullptr;
+    int num_configs = 0;
+    if (!choose(display_, config_attribs, &config, 1, &num_configs) || num_configs < 1) {
+      throw std::runtime_error("EGL has no OpenGL config");
+    }
+    if (!bind_api(kEglOpenglApi)) throw std::runtime_error("EGL cannot bind the OpenGL API");
+    const int ctx_attribs[] = {kEglMajor, 3, kEglMinor, 3, kEglProfileMask, kEglCoreProfileBit,
+                               kEglNone};
+    ctx_ = create(display_, config, nullptr, ctx_attribs);
+    if (!ctx_) throw std::runtime_error("EGL could not create an OpenGL 3.3 core context");
+    MakeCurrent();
+  }
+  ~EglContext() override {
+    if (ctx_) {
+      make_current_(display_, nullptr, nullptr, nullptr);
+      destroy_(display_, ctx_);
+    }
+    // the display is shared process-wide by EGL; terminating it would break other contexts
+    (void)terminate_;
+  }
+  void MakeCurrent() override {
+    if (!make_current_(display_, nullptr, nullptr, ctx_)) {
+      throw std::runtime_error("eglMakeCurrent failed");
+    }
+  }
+  void* GetProcAddress(const char* name) const override {
+    return reinterpret_cast<void*>(get_proc_(name));
+  }
+  std::string name() const override {
+    using GetStringFn = const unsigned char* (*)(unsigned);
+    auto get_string = reinterpret_cast<GetStringFn>(GetProcAddress("glGetString"));
+    const unsigned char* r = get_string ? get_string(kGlRenderer) : nullptr;
+    return std::string("egl (") + (r ? reinterpret_cast<const char*>(r) : "?") + ")";
+  }
+
+ private:
+  using GetProcFn = void (*(*)(const char*))();
+  using MakeCurrentFn = unsigned (*)(void*, void*, void*, void*);
+  void* lib_ = nullptr;
+  void* display_ = nullptr;
+  void* ctx_ = nullptr;
+  GetProcFn get_proc_ = nullptr;
+  MakeCurrentFn make_current_ = nullptr;
+  unsigned (*destroy_)(void*, void*) = nullptr;
+  unsigned (*terminate_)(void*) = nullptr;
+};
+
+}  // namespace
+
+GlBackend ParseGlBackend(const std::string& name) {
+  if (name == "auto" || name.empty()) return GlBackend::kAuto;
+  if (name == "osmesa") return GlBackend::kOsmesa;
+  if (name == "egl") return GlBackend::kEgl;
+  throw std::invalid_argument("unknown GL backend '" + name + "'; choose auto, osmesa or egl");
+}
+
+std::unique_ptr<GlContext> GlContext::Create(GlBackend backend) {
+  if (backend == GlBackend::kAuto) {
+    const char* env = std::getenv("HIROC_GL");
+    backend = ParseGlBackend(env ? env : "auto");
+  }
+  if (backend == GlBackend::kOsmesa) return std::make_unique<OsmesaContext>();
+  if (backend == GlBackend::kEgl) return std::make_unique<EglContext>();
+  try {
+    return std::make_unique<OsmesaContext>();
+  } catch (const std::exception& osmesa) {
+    try {
+      return std::make_unique<EglContext>();
+    } catch (const std::exception& egl) {
+      throw std::runtime_error(std::string("no headless OpenGL: ") + osmesa.what() + " | " +
+                               egl.what());
+    }
+  }
+}
+
+}  // namespace hiroc::render

@@ -1,0 +1,29 @@
+// A headless OpenGL 3.3 core context behind one interface: OSMesa (Mesa's llvmpipe in-process; the
+// default) or EGL (surfaceless Mesa, or a GPU's EGL device). Both libraries are opened at run time,
+// so a machine without one still builds and runs with the other (Mesa 25.1+ ships no OSMesa).
+#pragma once
+
+#include <memory>
+#include <string>
+
+namespace hiroc::render {
+
+enum class GlBackend { kAuto, kOsmesa, kEgl };
+
+// "auto", "osmesa" or "egl"; throws std::invalid_argument naming the valid choices.
+GlBackend ParseGlBackend(const std::string& name);
+
+class GlContext {
+ public:
+  virtual ~GlContext() = default;
+  // Binds the context to the calling thread (a context is current on one thread at a time).
+  virtual void MakeCurrent() = 0;
+  virtual void* GetProcAddress(const char* name) const = 0;
+  virtual std::string name() const = 0;  // e.g. "osmesa (llvmpipe ...)"
+
+  // kAuto reads HIROC_GL ("osmesa" / "egl") and otherwise tries OSMesa, then EGL. A missing
+  // library raises std::runtime_error saying which package to install.
+  static std::unique_ptr<GlContext> Create(GlBackend backend = GlBackend::kAuto);
+};
+
+}  // namespace hiroc::render

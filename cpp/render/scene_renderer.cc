@@ -1,0 +1,507 @@
+#include "cpp/render/scene_renderer.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <stdexcept>
+
+#include "cpp/render/gl_api.h"
+#include "cpp/render/mesh.h"
+#include "cpp/render/shaders.h"
+#include "cpp/render/textures.h"
+#include "cpp/sim/panda.h"
+
+namespace hiroc::render {
+
+using Eigen::Isometry3d;
+using Eigen::Matrix4f;
+using Eigen::Quaterniond;
+using Eigen::Vector3d;
+using Eigen::Vector3f;
+
+namespace {
+
+constexpr double kFar = 10.0;
+constexpr int kMaxImageSide = 4096;
+constexpr int kMaxFramebufferSide = 4096;  // tiles beyond one such framebuffer render in passes
+
+Isometry3d PoseFrom(const Vector3d& pos, const Quaterniond& q) {
+  Isometry3d t = Isometry3d::Identity();
+  t.translate(pos);
+  t.rotate(q.normalized());
+  return t;
+}
+
+Matrix4f ViewProjection(const CameraView& cam, double aspect) {
+  const double f = 1.0 / std::tan(0.5 * cam.fovy_deg * M_PI / 180.0);
+  Eigen::Matrix4d proj = Eigen::Matrix4d::Zero();
+  proj(0, 0) = f / aspect;
+  proj(1, 1) = f;
+  proj(2, 2) = (kFar + cam.near) / (cam.near - kFar);
+  proj(2, 3) = 2 * kFar * cam.near / (cam.near - kFar);
+  proj(3, 2) = -1;
+  return (proj * cam.pose.inverse().matrix()).cast<float>();
+}
+
+// Largest distance from the part's z axis over a box or round shape (for the lathe's radius).
+double RadialExtent(const sim::Shape& s) {
+  if (s.type != sim::ShapeType::kBox) return s.pos.head<2>().norm() + s.size.x();
+  double r = 0;
+  for (int c = 0; c < 8; ++c) {
+    const Vector3d corner((c & 1 ? 1 : -1) * s.size.x(), (c & 2 ? 1 : -1) * s.size.y(),
+                          (c & 4 ? 1 : -1) * s.size.z());
+    r = std::max(r, (s.pos + s.rot * corner).head<2>().norm());
+  }
+  return r;
+}
+
+MeshStyle StyleFor(const sim::VisualShape& v) {
+  MeshStyle s;
+  s.body = v.body + 1;
+  s.owner = v.owner;
+  if (v.look) {
+    s.material = MaterialFor(v.look->texture);
+    s.color = Vector3f(v.look->rgb[0], v.look->rgb[1], v.look->rgb[2]);
+  }
+  return s;
+}
+
+void Scenery(const Vector3d& half, const Vector3d& center, Material material, const Vector3f& rgb,
+             std::vector<Vertex>* out) {
+  MeshStyle s;
+  s.material = material;
+  s.color = rgb;
+  sim::Shape box;
+  box.size = half;
+  AppendShape(box, Isometry3d(Eigen::Translation3d(center)), s, out);
+}
+
+}  // namespace
+
+Camera ParseCamera(const std::string& name) {
+  if (name == "agentview") return Camera::kAgentview;
+  if (name == "eye_in_hand" || name == "robot0_eye_in_hand") return Camera::kEyeInHand;
+  throw std::invalid_argument("unknown camera '" + name + "'; choose agentview or eye_in_hand");
+}
+
+std::string CameraName(Camera camera) {
+  return camera == Camera::kAgentview ? "agentview" : "eye_in_hand";
+}
+
+CameraView AgentviewCamera(const tasks::TaskEnv& env) {
+  // OBJECTS.md "Tables, floor, robot, cameras"
+  const Quaterniond high(0.6380177736, 0.3048497438, 0.3048498631, 0.6380177736);
+  const Quaterniond low(0.6182, 0.3432, 0.3432, 0.6182);
+  CameraView cam;
+  switch (env.scene()) {
+    case tasks::SceneKind::kTabletop:
+    case tasks::SceneKind::kKitchen:
+      cam.pose = PoseFrom({0.6586131746834771, 0, 1.6103500240372423}, high);
+      break;
+    case tasks::SceneKind::kStudy:
+      cam.pose = PoseFrom({0.4586131746834771, 0, 1.6103500240372423}, high);
+      break;
+    case tasks::SceneKind::kLivingRoom:
+      cam.pose = PoseFrom({0.6066, 0, 0.96}, low);
+      break;
+    case tasks::SceneKind::kFloor:
+      cam.pose = PoseFrom({0.8966, 0, 0.65}, low);
+      break;
+  }
+  return cam;
+}
+
+CameraView EyeInHandCamera(const sim::World& world) {
+  // PANDA.md §9: on right_hand at (0.05, 0, 0), quat (0, 0.707108, 0.707108, 0), fovy 75
+  const Isometry3d hand =
+      world.kinematics().link[sim::kArmDof] * sim::PandaModel::Get().link7_to_hand;
+  CameraView cam;
+  cam.pose = hand * PoseFrom({0.05, 0, 0}, Quaterniond(0, 0.707108, 0.707108, 0));
+  cam.fovy_deg = 75;
+  // the lens sits on the hand housing (our housing is a collision box, which would fill the view):
+  // clip just past it, short of the fingers
+  cam.near = 0.06;
+  return cam;
+}
+
+struct SceneRenderer::Gl {
+  explicit Gl(const GlContext& ctx) : api(ctx) {}
+  GlApi api;
+  GLuint program = 0, fbo = 0, color_rb = 0, seg_rb = 0, depth_rb = 0;
+  GLuint body_buffer = 0, body_texture = 0, patterns = 0;
+  size_t body_capacity = 0;  // floats
+  int fb_cols = 0, fb_rows = 0;
+  GLint u_patterns = -1, u_bodies = -1, u_body_base = -1, u_view_proj = -1, u_cam_pos = -1, u_ambient = -1,
+        u_light_dir = -1, u_light_color = -1, u_backdrop = -1, u_table_color = -1, u_wall_color = -1, u_floor_color = -1;
+
+  void Check(const char* what) const {
+    const GLenum e = api.GetError();
+    if (e != GL_NO_ERROR) {
+      throw std::runtime_error(std::string("OpenGL error ") + std::to_string(e) + " in " + what);
+    }
+  }
+  GLuint Compile(GLenum type, const char* source) const {
+    GLuint s = api.CreateShader(type);
+    api.ShaderSource(s, 1, &source, nullptr);
+    api.CompileShader(s);
+    GLint ok = 0;
+    api.GetShaderiv(s, GL_COMPILE_STATUS, &ok);
+    if (!ok) {
+      char log[2048];
+      api.GetShaderInfoLog(s, sizeof(log), nullptr, log);
+      throw std::runtime_error(std::string("shader compile failed: ") + log);
+    }
+    return s;
+  }
+};
+
+struct SceneRenderer::Slot {
+  GLuint vao = 0, vbo = 0;
+  GLsizei vertices = 0;
+  int bodies = 0;  // dynamic bodies (slot 0 of the matrix table is the world frame)
+};
+
+SceneRenderer::SceneRenderer(int height, int width, const std::vector<Camera>& cameras,
+                             GlBackend backend)
+    : height_(height), width_(width), cameras_(cameras) {
+  if (height < 1 || width < 1 || height > kMaxImageSide || width > kMaxImageSide) {
+    throw std::invalid_argument("image size must be between 1 and " +
+                                std::to_string(kMaxImageSide) + " pixels a side, got " +
+                                std::to_string(height) + "x" + std::to_string(width));
+  }
+  if (cameras.empty()) throw std::invalid_argument("at least one camera is needed");
+  ctx_ = GlContext::Create(backend);
+  gl_ = std::make_unique<Gl>(*ctx_);
+  const GlApi& g = gl_->api;
+  const GLuint vs = gl_->Compile(GL_VERTEX_SHADER, kVertexShader);
+  const GLuint fs = gl_->Compile(GL_FRAGMENT_SHADER, kFragmentShader);
+  gl_->program = g.CreateProgram();
+  g.AttachShader(gl_->program, vs);
+  g.AttachShader(gl_->program, fs);
+  g.LinkProgram(gl_->program);
+  g.DeleteShader(vs);
+  g.DeleteShader(fs);
+  GLint ok = 0;
+  g.GetProgramiv(gl_->program, GL_LINK_STATUS, &ok);
+  if (!ok) {
+    char log[2048];
+    g.GetProgramInfoLog(gl_->program, sizeof(log), nullptr, log);
+    throw std::runtime_error(std::string("shader link failed: ") + log);
+  }
+  const GLuint p = gl_->program;
+  gl_->u_bodies = g.GetUniformLocation(p, "u_bodies");
+  gl_->u_patterns = g.GetUniformLocation(p, "u_patterns");
+  gl_->u_body_base = g.GetUniformLocation(p, "u_body_base");
+  gl_->u_view_proj = g.GetUniformLocation(p, "u_view_proj");
+  gl_->u_cam_pos = g.GetUniformLocation(p, "u_cam_pos");
+  gl_->u_ambient = g.GetUniformLocation(p, "u_ambient");
+  gl_->u_light_dir = g.GetUniformLocation(p, "u_light_dir");
+  gl_->u_light_color = g.GetUniformLocation(p, "u_light_color");
+  gl_->u_backdrop = g.GetUniformLocation(p, "u_backdrop");
+  gl_->u_table_color = g.GetUniformLocation(p, "u_table_color");
+  gl_->u_wall_color = g.GetUniformLocation(p, "u_wall_color");
+  gl_->u_floor_color = g.GetUniformLocation(p, "u_floor_color");
+  g.GenBuffers(1, &gl_->body_buffer);
+  g.GenTextures(1, &gl_->body_texture);
+  g.GenFramebuffers(1, &gl_->fbo);
+  g.GenRenderbuffers(1, &gl_->color_rb);
+  g.GenRenderbuffers(1, &gl_->seg_rb);
+  g.GenRenderbuffers(1, &gl_->depth_rb);
+  const std::vector<uint8_t> patterns = MakePatterns();
+  g.GenTextures(1, &gl_->patterns);
+  g.BindTexture(GL_TEXTURE_2D_ARRAY, gl_->patterns);
+  g.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
+  g.TexImage3D(GL_TEXTURE_2D_ARRAY, 0, GL_R8, kPatternSize, kPatternSize, kNumPatternLayers, 0,
+               GL_RED, GL_UNSIGNED_BYTE, patterns.data());
+  g.GenerateMipmap(GL_TEXTURE_2D_ARRAY);
+  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_NEAREST);
+  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_WRAP_S, GL_REPEAT);
+  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_WRAP_T, GL_REPEAT);
+  g.Enable(GL_DEPTH_TEST);
+  gl_->Check("renderer setup");
+}
+
+SceneRenderer::~SceneRenderer() {
+  if (!gl_) return;
+  ctx_->MakeCurrent();
+  const GlApi& g = gl_->api;
+  for (auto& s : slots_) {
+    if (!s) continue;
+    g.DeleteVertexArrays(1, &s->vao);
+    g.DeleteBuffers(1, &s->vbo);
+  }
+  g.DeleteBuffers(1, &gl_->body_buffer);
+  g.DeleteTextures(1, &gl_->body_texture);
+  g.DeleteTextures(1, &gl_->patterns);
+  g.DeleteFramebuffers(1, &gl_->fbo);
+  g.DeleteRenderbuffers(1, &gl_->color_rb);
+  g.DeleteRenderbuffers(1, &gl_->seg_rb);
+  g.DeleteRenderbuffers(1, &gl_->depth_rb);
+  g.DeleteProgram(gl_->program);
+}
+
+std::string SceneRenderer::backend_name() const { return ctx_->name(); }
+
+void SceneRenderer::SetScene(int slot, const tasks::TaskEnv& env) {
+  if (slot < 0) throw std::invalid_argument("negative scene slot");
+  const sim::World& world = env.world();
+  std::vector<Vertex> verts;
+  // round dishes and cans: one smooth lathe per object instead of its polygon of boxes
+  std::vector<char> lathed(world.num_objects(), 0);
+  const std::vector<sim::VisualShape> visuals = world.VisualShapes();
+  for (int o = 0; o < world.num_objects(); ++o) {
+    const sim::ObjectInstance& inst = world.object(o);
+    const sim::Part& part = inst.model->parts[0];
+    if (inst.model->parts.size() != 1 || !inst.bodies[0]) continue;
+    double r = 0;
+    for (const sim::Shape& s : part.shapes) r = std::max(r, RadialExtent(s));
+    const auto profile =
+        RoundProfile(part.appearance.mesh, r, inst.model->bottom_z, inst.model->top_z);
+    if (profile.empty()) continue;
+    const auto it = std::find_if(visuals.begin(), visuals.end(),
+                                 [o](const sim::VisualShape& v) { return v.owner == o; });
+    if (it == visuals.end()) continue;
+    AppendLathe(profile, inst.body_to_part[0], StyleFor(*it), &verts);
+    lathed[o] = 1;
+  }
+  // scenery last, so the early depth test skips the table and walls behind things
+  for (bool scenery : {false, true}) {
+    for (const sim::VisualShape& v : visuals) {
+      if ((v.owner == sim::World::kScenery) != scenery) continue;
+      if (v.owner >= 0 && lathed[v.owner]) continue;
+      AppendShape(v.shape, v.frame, StyleFor(v), &verts);
+    }
+  }
+  // visual-only scenery: floor, walls behind and beside the robot, table legs
+  const SceneLook defaults;
+  Scenery({4, 4, 0.01}, {0, 0, -0.01}, kFloor, defaults.floor_color, &verts);
+  Scenery({0.02, 4, 1.6}, {-1.6, 0, 1.6}, kWall, defaults.wall_color, &verts);
+  for (double y : {-2.2, 2.2}) {
+    Scenery({4, 0.02, 1.6}, {0, y, 1.6}, kWall, defaults.wall_color, &verts);
+  }
+  if (env.table_z() > 0.1) {
+    const double leg_top = env.table_z() - 0.05;
+    for (double x : {-0.45, 0.45}) {
+      for (double y : {-0.55, 0.55}) {
+        Scenery({0.025, 0.025, 0.5 * leg_top}, {x, y, 0.5 * leg_top}, kTable, defaults.table_color,
+                &verts);
+      }
+    }
+  }
+
+  ctx_->MakeCurrent();
+  const GlApi& g = gl_->api;
+  if (slot >= static_cast<int>(slots_.size())) slots_.resize(slot + 1);
+  if (!slots_[slot]) {
+    slots_[slot] = std::make_unique<Slot>();
+    g.GenVertexArrays(1, &slots_[slot]->vao);
+    g.GenBuffers(1, &slots_[slot]->vbo);
+  }
+  Slot& s = *slots_[slot];
+  g.BindVertexArray(s.vao);
+  g.BindBuffer(GL_ARRAY_BUFFER, s.vbo);
+  g.BufferData(GL_ARRAY_BUFFER, static_cast<GLsizeiptr>(verts.size() * sizeof(Vertex)),
+               verts.data(), GL_STATIC_DRAW);
+  const GLsizei stride = sizeof(Vertex);
+  g.EnableVertexAttribArray(0);
+  g.VertexAttribPointer(0, 3, GL_FLOAT, GL_FALSE, stride,
+                        reinterpret_cast<void*>(offsetof(Vertex, pos)));
+  g.EnableVertexAttribArray(1);
+  g.VertexAttribPointer(1, 3, GL_FLOAT, GL_FALSE, stride,
+                        reinterpret_cast<void*>(offsetof(Vertex, normal)));
+  g.EnableVertexAttribArray(2);
+  g.VertexAttribPointer(2, 3, GL_FLOAT, GL_FALSE, stride,
+                        reinterpret_cast<void*>(offsetof(Vertex, color)));
+  g.EnableVertexAttribArray(3);
+  g.VertexAttribIPointer(3, 3, GL_INT, stride, reinterpret_cast<void*>(offsetof(Vertex, body)));
+  g.BindVertexArray(0);
+  s.vertices = static_cast<GLsizei>(verts.size());
+  s.bodies = world.num_bodies();
+  gl_->Check("scene upload");
+}
+
+void SceneRenderer::EnsureFramebuffer(int tiles) {
+  const int cols = std::max(1, std::min(tiles, kMaxFramebufferSide / width_));
+  const int rows = std::max(1, std::min((tiles + cols - 1) / cols, kMaxFramebufferSide / height_));
+  if (cols == gl_->fb_cols && rows == gl_->fb_rows) return;
+  const GlApi& g = gl_->api;
+  const int w = cols * width_, h = rows * height_;
+  g.BindFramebuffer(GL_FRAMEBUFFER, gl_->fbo);
+  g.BindRenderbuffer(GL_RENDERBUFFER, gl_->color_rb);
+  g.RenderbufferStorage(GL_RENDERBUFFER, GL_RGBA8, w, h);
+  g.FramebufferRenderbuffer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_RENDERBUFFER, gl_->color_rb);
+  g.BindRenderbuffer(GL_RENDERBUFFER, gl_->seg_rb);
+  g.RenderbufferStorage(GL_RENDERBUFFER, GL_R32I, w, h);
+  g.FramebufferRenderbuffer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT1, GL_RENDERBUFFER, gl_->seg_rb);
+  g.BindRenderbuffer(GL_RENDERBUFFER, gl_->depth_rb);
+  g.RenderbufferStorage(GL_RENDERBUFFER, GL_DEPTH_COMPONENT32F, w, h);
+  g.FramebufferRenderbuffer(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, gl_->depth_rb);
+  if (g.CheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE) {
+    throw std::runtime_error("the offscreen framebuffer (" + std::to_string(w) + "x" +
+                             std::to_string(h) + ") is incomplete");
+  }
+  gl_->fb_cols = cols;
+  gl_->fb_rows = rows;
+  gl_->Check("framebuffer");
+}
+
+void SceneRenderer::EnsureBodyTable(size_t floats) {
+  const GlApi& g = gl_->api;
+  g.BindBuffer(GL_TEXTURE_BUFFER, gl_->body_buffer);
+  if (floats > gl_->body_capacity) {
+    gl_->body_capacity = std::max(floats, 2 * gl_->body_capacity);
+    g.BufferData(GL_TEXTURE_BUFFER, static_cast<GLsizeiptr>(gl_->body_capacity * sizeof(float)),
+                 nullptr, GL_STREAM_DRAW);
+    g.BindTexture(GL_TEXTURE_BUFFER, gl_->body_texture);
+    g.TexBuffer(GL_TEXTURE_BUFFER, GL_RGBA32F, gl_->body_buffer);
+  }
+  g.BufferSubData(GL_TEXTURE_BUFFER, 0, static_cast<GLsizeiptr>(floats * sizeof(float)),
+                  bodies_.data());
+}
+
+void SceneRenderer::Render(const std::vector<int>& slots,
+                           const std::vector<const tasks::TaskEnv*>& envs,
+                           const std::vector<SceneLook>& looks, const RenderOutputs& out) {
+  const int n = static_cast<int>(envs.size());
+  if (n == 0) return;
+  if (slots.size() != envs.size()) throw std::invalid_argument("one scene slot per env");
+  if (!looks.empty() && static_cast<int>(looks.size()) != n) {
+    throw std::invalid_argument("one look per env, or none");
+  }
+  if (!out.rgb) throw std::invalid_argument("an rgb output is required");
+  const int cams = static_cast<int>(cameras_.size());
+  // body matrices of every env: slot 0 is the world frame, then the world's bodies
+  std::vector<int> base(n);
+  bodies_.clear();
+  for (int i = 0; i < n; ++i) {
+    const int slot = slots[i];
+    const Slot* s = slot >= 0 && slot < static_cast<int>(slots_.size()) ? slots_[slot].get()
+                                                                          : nullptr;
+    if (!s || s->bodies != envs[i]->world().num_bodies()) {
+      throw std::invalid_argument("scene " + std::to_string(i) + " was not set for this env");
+    }
+    base[i] = static_cast<int>(bodies_.size() / 12);
+    for (int b = 0; b <= s->bodies; ++b) {
+      const Isometry3d t = b == 0 ? Isometry3d::Identity() : envs[i]->world().DynamicBodyPose(b - 1);
+      for (int r = 0; r < 3; ++r) {
+        for (int c = 0; c < 4; ++c) bodies_.push_back(static_cast<float>(t.matrix()(r, c)));
+      }
+    }
+  }
+  ctx_->MakeCurrent();
+  const GlApi& g = gl_->api;
+  const int tiles = n * cams;
+  EnsureFramebuffer(tiles);
+  EnsureBodyTable(bodies_.size());
+  g.UseProgram(gl_->program);
+  g.ActiveTexture(GL_TEXTURE0);
+  g.BindTexture(GL_TEXTURE_BUFFER, gl_->body_texture);
+  g.Uniform1i(gl_->u_bodies, 0);
+  g.ActiveTexture(GL_TEXTURE1);
+  g.BindTexture(GL_TEXTURE_2D_ARRAY, gl_->patterns);
+  g.Uniform1i(gl_->u_patterns, 1);
+  g.BindFramebuffer(GL_FRAMEBUFFER, gl_->fbo);
+  const GLenum draw[2] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1};
+  g.DrawBuffers(out.seg ? 2 : 1, draw);
+
+  const int cols = gl_->fb_cols, rows = gl_->fb_rows, per_pass = cols * rows;
+  const int fb_w = cols * width_;
+  const size_t image = static_cast<size_t>(height_) * width_;
+  const SceneLook default_look;
+  for (int first = 0; first < tiles; first += per_pass) {
+    const int count = std::min(per_pass, tiles - first);
+    std::vector<double> nears(count);
+    const int used_rows = (count + cols - 1) / cols;
+    const int fb_h = used_rows * height_;
+    const GLfloat clear_color[4] = {0.55f, 0.56f, 0.58f, 1.0f};
+    const GLfloat clear_depth = 1.0f;
+    const GLint clear_seg[4] = {sim::World::kScenery, 0, 0, 0};
+    g.Disable(GL_SCISSOR_TEST);
+    g.ClearBufferfv(GL_COLOR, 0, clear_color);
+    if (out.seg) g.ClearBufferiv(GL_COLOR, 1, clear_seg);
+    g.ClearBufferfv(GL_DEPTH, 0, &clear_depth);
+    g.Enable(GL_SCISSOR_TEST);
+    for (int k = 0; k < count; ++k) {
+      const int t = first + k, env = t / cams;
+      const Camera camera = cameras_[t % cams];
+      const SceneLook& look = looks.empty() ? default_look : looks[env];
+      CameraView view;
+      if (camera == Camera::kAgentview) {
+        view = AgentviewCamera(*envs[env]);
+        view.pose = look.agentview_offset * view.pose;
+        view.fovy_deg = look.agentview_fovy_deg;
+      } else {
+        view = EyeInHandCamera(envs[env]->world());
+      }
+      const Matrix4f vp = ViewProjection(view, static_cast<double>(width_) / height_);
+      const Vector3f eye = view.pose.translation().cast<float>();
+      nears[k] = view.near;
+      // tile k sits at column k % cols, row k / cols counted from the top
+      // the scissor too: llvmpipe's guard band would otherwise rasterize big triangles (floor,
+      // walls) across the neighbouring tiles before discarding them
+      const int x = (k % cols) * width_, y = fb_h - (k / cols + 1) * height_;
+      g.Viewport(x, y, width_, height_);
+      g.Scissor(x, y, width_, height_);
+      g.UniformMatrix4fv(gl_->u_view_proj, 1, GL_FALSE, vp.data());
+      g.Uniform3fv(gl_->u_cam_pos, 1, eye.data());
+      g.Uniform3fv(gl_->u_ambient, 1, look.ambient.data());
+      g.Uniform3fv(gl_->u_light_dir, 1, look.light_dir.data());
+      g.Uniform3fv(gl_->u_light_color, 1, look.light_color.data());
+      g.Uniform3i(gl_->u_backdrop, static_cast<int>(look.table), static_cast<int>(look.wall),
+                  static_cast<int>(look.floor));
+      g.Uniform3fv(gl_->u_table_color, 1, look.table_color.data());
+      g.Uniform3fv(gl_->u_wall_color, 1, look.wall_color.data());
+      g.Uniform3fv(gl_->u_floor_color, 1, look.floor_color.data());
+      g.Uniform1i(gl_->u_body_base, base[env]);
+      const Slot& slot = *slots_[slots[env]];
+      g.BindVertexArray(slot.vao);
+      g.DrawArrays(GL_TRIANGLES, 0, slot.vertices);
+    }
+    g.BindVertexArray(0);
+    gl_->Check("draw");
+
+    // read back the used rows and split them into tiles, flipping GL's bottom-up rows
+    g.PixelStorei(GL_PACK_ALIGNMENT, 1);
+    pixels_.resize(static_cast<size_t>(fb_w) * fb_h * 4);
+    g.ReadBuffer(GL_COLOR_ATTACHMENT0);
+    g.ReadPixels(0, 0, fb_w, fb_h, GL_RGBA, GL_UNSIGNED_BYTE, pixels_.data());
+    if (out.depth) {
+      depths_.resize(static_cast<size_t>(fb_w) * fb_h);
+      g.ReadPixels(0, 0, fb_w, fb_h, GL_DEPTH_COMPONENT, GL_FLOAT, depths_.data());
+    }
+    if (out.seg) {
+      segs_.resize(static_cast<size_t>(fb_w) * fb_h);
+      g.ReadBuffer(GL_COLOR_ATTACHMENT1);
+      g.ReadPixels(0, 0, fb_w, fb_h, GL_RED_INTEGER, GL_INT, segs_.data());
+    }
+    gl_->Check("read-back");
+    for (int k = 0; k < count; ++k) {
+      const size_t t = static_cast<size_t>(first + k);
+      const int x0 = (k % cols) * width_;
+      for (int y = 0; y < height_; ++y) {
+        const int fb_row = fb_h - 1 - ((k / cols) * height_ + y);
+        const size_t src = static_cast<size_t>(fb_row) * fb_w + x0;
+        const size_t dst = t * image + static_cast<size_t>(y) * width_;
+        const uint8_t* p = pixels_.data() + 4 * src;
+        uint8_t* q = out.rgb + 3 * dst;
+        for (int x = 0; x < width_; ++x) {
+          q[3 * x] = p[4 * x];
+          q[3 * x + 1] = p[4 * x + 1];
+          q[3 * x + 2] = p[4 * x + 2];
+        }
+        if (out.depth) {
+          for (int x = 0; x < width_; ++x) {
+            const double ndc = 2.0 * depths_[src + x] - 1.0, near = nears[k];
+            out.depth[dst + x] =
+                static_cast<float>(2 * near * kFar / (kFar + near - ndc * (kFar - near)));
+          }
+        }
+        if (out.seg) std::memcpy(out.seg + dst, segs_.data() + src, width_ * sizeof(int32_t));
+      }
+    }
+  }
+  g.BindFramebuffer(GL_FRAMEBUFFER, 0);
+}
+
+}  // namespace hiroc::render

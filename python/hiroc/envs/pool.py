@@ -1,0 +1,255 @@
+"""Many LIBERO task envs stepped together in C++ (`cpp/vec/env_pool.h`), with both cameras.
+
+    >>> from hiroc.envs import EnvPool
+    >>> pool = EnvPool("spatial", task_ids=[0, 1], camera_size=128)
+    >>> obs, info = pool.reset(seed=0)
+    >>> obs["agentview_image"].shape, obs["state"].shape
+    ((2, 128, 128, 3), (2, 8))
+    >>> obs, reward, terminated, truncated, info = pool.step(np.zeros((2, 7)))
+
+Physics runs on the shared thread pool (`hiroc.set_num_threads`), rendering in one batched GL
+pass, both with the GIL released. Each env auto-resets (Gymnasium's NEXT_STEP by default: the
+step after an episode ends resets that env and ignores its action) to one of its task's 50 fixed
+init states drawn by its seeded generator. Images are upright (row 0 is the top), unlike
+robosuite's OpenGL-order frames.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from hiroc import _core
+from hiroc.envs.perturb import Perturbation, core_arguments, paraphrase, parse_perturbations
+from hiroc.sim.init_states import load_init_states
+from hiroc.tasks import BDDL_ROOT, get_task, normalize_suite
+
+CAMERAS = ("agentview", "eye_in_hand")
+AUTORESET_MODES = ("next_step", "same_step", "disabled")
+MAX_IMAGE_SIDE = 4096
+
+
+def image_size(camera_size: int | Sequence[int]) -> tuple[int, int]:
+    """`128` or `(height, width)` -> (height, width), checked."""
+    if isinstance(camera_size, (int, np.integer)):
+        size = (int(camera_size), int(camera_size))
+    else:
+        size = tuple(int(s) for s in camera_size)
+    if len(size) != 2 or not all(1 <= s <= MAX_IMAGE_SIDE for s in size):
+        raise ValueError(
+            f"camera_size must be a side or (height, width) in 1..{MAX_IMAGE_SIDE}, "
+            f"got {camera_size!r}"
+        )
+    return size
+
+
+class EnvPool:
+    """`num_envs` envs of one suite: `task_ids` lists each env's task (a single int: all the same).
+
+    Observations (leading dimension num_envs):
+        agentview_image    (N, H, W, 3) uint8   front view of the table
+        eye_in_hand_image  (N, H, W, 3) uint8   wrist camera, fingers at the bottom
+        state              (N, 8) float32       eef position, eef axis-angle, finger joints
+    plus, on request, `<camera>_depth` (N, H, W) float32 metres and `<camera>_segmentation`
+    (N, H, W) int32 (object index, -1 robot, -2 scenery).
+    `info` arrays: success, physics_error, subgoal_index, subgoal_done_steps (N, max_subgoals),
+    episode_step, and `subgoal` / `instruction` text lists.
+    """
+
+    def __init__(
+        self,
+        suite: str,
+        task_ids: int | Sequence[int] = 0,
+        num_envs: int | None = None,
+        *,
+        camera_size: int | Sequence[int] = 128,
+        cameras: Sequence[str] = CAMERAS,
+        render: bool = True,
+        depth: bool = False,
+        segmentation: bool = False,
+        autoreset: str = "next_step",
+        gl_backend: str = "auto",
+        perturbations: str | Sequence[str] | None = None,
+        perturbation_seed: int = 0,
+    ) -> None:
+        self.suite = normalize_suite(suite)
+        if isinstance(task_ids, (int, np.integer)):
+            task_ids = [int(task_ids)] * (1 if num_envs is None else num_envs)
+        elif num_envs is not None and num_envs != len(task_ids):
+            raise ValueError(f"num_envs={num_envs} but {len(task_ids)} task ids were given")
+        self.task_ids = [int(t) for t in task_ids]
+        if not self.task_ids:
+            raise ValueError("an env pool needs at least one env")
+        for cam in cameras:
+            if cam not in CAMERAS:
+                raise ValueError(f"unknown camera {cam!r}; choose from {', '.join(CAMERAS)}")
+        if render and not cameras:
+            raise ValueError("rendering needs at least one camera (or render=False)")
+        if autoreset not in AUTORESET_MODES:
+            raise ValueError(
+                f"unknown autoreset {autoreset!r}; choose {', '.join(AUTORESET_MODES)}"
+            )
+        self.height, self.width = image_size(camera_size)
+        self.cameras = tuple(cameras) if render else ()
+        self.depth, self.segmentation = depth and render, segmentation and render
+        self.autoreset = autoreset
+        self.specs = [get_task(self.suite, t) for t in self.task_ids]  # raises for a bad id
+        self.perturbations: list[Perturbation] = parse_perturbations(perturbations)
+        core_specs = [_core.load_task(str(BDDL_ROOT), self.suite, t) for t in self.task_ids]
+        self._pool = _core.EnvPool(
+            core_specs, render, self.height, self.width, list(self.cameras), gl_backend, autoreset
+        )
+        for i, t in enumerate(self.task_ids):
+            self._pool.set_init_states(i, load_init_states(self.suite, t))
+        self.instructions = [s.language for s in self.specs]
+        language = next((p for p in self.perturbations if p.family == "language"), None)
+        if language is not None:
+            self.instructions = [paraphrase(s.language, language.level) for s in self.specs]
+        if self.perturbations:
+            for i in range(self.num_envs):
+                args = core_arguments(
+                    self.perturbations, perturbation_seed * 100003 + i, self._pool.table_z(i)
+                )
+                self._pool.set_perturbation(i, **args)
+        self._needs_reset = True
+
+    # ---- properties ----
+    @property
+    def num_envs(self) -> int:
+        return self._pool.num_envs
+
+    @property
+    def max_subgoals(self) -> int:
+        return self._pool.max_subgoals
+
+    @property
+    def gl_backend(self) -> str:
+        return self._pool.backend
+
+    def __repr__(self) -> str:
+        return (
+            f"EnvPool({self.suite!r}, {self.num_envs} envs, cameras={list(self.cameras)}, "
+            f"{self.height}x{self.width}, autoreset={self.autoreset!r})"
+        )
+
+    # ---- stepping ----
+    def reset(
+        self,
+        seed: int | Sequence[int] | None = None,
+        init_state: int | Sequence[int] | None = None,
+        env_ids: Sequence[int] | None = None,
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Resets `env_ids` (default all): to fixed init state `init_state` (int or one per env)
+        or one drawn by each env's generator, reseeded from `seed` (int: env i gets seed + i)."""
+        ids = list(range(self.num_envs)) if env_ids is None else [int(i) for i in env_ids]
+        for i in ids:
+            if not 0 <= i < self.num_envs:
+                raise IndexError(f"env id {i} out of range [0, {self.num_envs})")
+        seeds = self._per_env(seed, ids, "seed", offset=True)
+        states = self._per_env(init_state, ids, "init_state", offset=False)
+        buffers = self._buffers()
+        self._pool.reset(ids, states, seeds, buffers)
+        if env_ids is None:
+            self._needs_reset = False
+        return self._observation(buffers), self._info(buffers)
+
+    def step(
+        self, actions: Any
+    ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """actions: (num_envs, 7) floats in [-1, 1] (clipped by the controller)."""
+        if self._needs_reset:
+            raise RuntimeError("call reset() before the first step")
+        a = np.asarray(actions)
+        if a.dtype.kind not in "fiu" or a.dtype == np.bool_:
+            raise TypeError(f"actions must be a float array, got dtype {a.dtype}")
+        if a.shape != (self.num_envs, 7):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 7), got {a.shape}")
+        buffers = self._buffers(step=True)
+        self._pool.step(np.ascontiguousarray(a, dtype=np.float64), buffers)
+        obs = self._observation(buffers)
+        info = self._info(buffers)
+        info["reset"] = buffers["reset_mask"].astype(bool)
+        if self.autoreset == "same_step":
+            info["final_obs"] = self._observation(buffers, prefix="final_")
+        return (
+            obs,
+            buffers["reward"],
+            buffers["terminated"].astype(bool),
+            buffers["truncated"].astype(bool),
+            info,
+        )
+
+    def get_state(self, env: int) -> np.ndarray:
+        """The full state of env `env` (world + tracker), float64."""
+        return self._pool.get_state(env)
+
+    # ---- helpers ----
+    def _per_env(self, value: Any, ids: list[int], name: str, offset: bool) -> list[int]:
+        if value is None:
+            return [-1] * len(ids)
+        if isinstance(value, (int, np.integer)):
+            if value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
+            return [int(value) + (k if offset else 0) for k in range(len(ids))]
+        values = [int(v) for v in value]
+        if len(values) != len(ids):
+            raise ValueError(f"{name}: {len(values)} values for {len(ids)} envs")
+        if any(v < 0 for v in values):
+            raise ValueError(f"{name} values must be >= 0")
+        return values
+
+    def _buffers(self, step: bool = False) -> dict[str, np.ndarray]:
+        n, c, h, w = self.num_envs, len(self.cameras), self.height, self.width
+        b = dict(
+            proprio=np.zeros((n, 8), np.float32),
+            reward=np.zeros(n, np.float32),
+            terminated=np.zeros(n, np.uint8),
+            truncated=np.zeros(n, np.uint8),
+            success=np.zeros(n, np.uint8),
+            physics_error=np.zeros(n, np.uint8),
+            subgoal_index=np.zeros(n, np.int32),
+            subgoal_done=np.full((n, self.max_subgoals), -1, np.int32),
+            episode_step=np.zeros(n, np.int32),
+        )
+        if c:
+            b["rgb"] = np.empty((n, c, h, w, 3), np.uint8)
+            if self.depth:
+                b["depth"] = np.empty((n, c, h, w), np.float32)
+            if self.segmentation:
+                b["seg"] = np.empty((n, c, h, w), np.int32)
+        if step:
+            b["reset_mask"] = np.zeros(n, np.uint8)
+            if self.autoreset == "same_step":
+                b["final_proprio"] = np.zeros((n, 8), np.float32)
+                if c:
+                    b["final_rgb"] = np.zeros((n, c, h, w, 3), np.uint8)
+        return b
+
+    def _observation(self, b: dict[str, np.ndarray], prefix: str = "") -> dict[str, np.ndarray]:
+        obs: dict[str, np.ndarray] = {}
+        for k, cam in enumerate(self.cameras):
+            obs[f"{cam}_image"] = b[prefix + "rgb"][:, k]
+            if not prefix and self.depth:
+                obs[f"{cam}_depth"] = b["depth"][:, k]
+            if not prefix and self.segmentation:
+                obs[f"{cam}_segmentation"] = b["seg"][:, k]
+        obs["state"] = b[prefix + "proprio"]
+        return obs
+
+    def _info(self, b: dict[str, np.ndarray]) -> dict[str, Any]:
+        index = b["subgoal_index"]
+        subgoals = [
+            spec.subgoals[i] if i < len(spec.subgoals) else None
+            for spec, i in zip(self.specs, index)
+        ]
+        return {
+            "success": b["success"].astype(bool),
+            "physics_error": b["physics_error"].astype(bool),
+            "subgoal_index": index,
+            "subgoal_done_steps": b["subgoal_done"],
+            "episode_step": b["episode_step"],
+            "subgoal": subgoals,
+            "instruction": list(self.instructions),
+        }
