@@ -246,6 +246,20 @@ void InitVec(py::module_& m) {
           },
           py::arg("buffers"))
       .def(
+          "set_state",
+          [](Pool& p, int i, CArray<double> state) {
+            Guard g(p);
+            if (i < 0 || i >= p.pool.num_envs()) throw py::index_error("env index out of range");
+            if (state.ndim() != 1) throw py::value_error("a state is a 1-D float64 array");
+            for (py::ssize_t k = 0; k < state.size(); ++k) {
+              if (!std::isfinite(state.data()[k])) {
+                throw py::value_error("state[" + std::to_string(k) + "] is not finite");
+              }
+            }
+            p.pool.SetState(i, std::vector<double>(state.data(), state.data() + state.size()));
+          },
+          py::arg("env"), py::arg("state").noconvert())
+      .def(
           "table_z",
           [](Pool& p, int i) {
             if (i < 0 || i >= p.pool.num_envs()) throw py::index_error("env index out of range");

@@ -13,7 +13,7 @@ say() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
 # headless GL: OSMesa where the distribution still ships it (Mesa < 25.1), EGL otherwise.
 apt_pkgs=(build-essential pkg-config libode-dev libeigen3-dev libnlopt-cxx-dev
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev libopencv-videoio-dev
-  libgtest-dev libgmock-dev libegl-dev libgl-dev libgl1-mesa-dri)
+  libgtest-dev libgmock-dev libegl-dev libegl-mesa0 libgl-dev libgl1-mesa-dri)
 if [ "${HIROC_SKIP_APT:-0}" != 1 ] && command -v apt-get >/dev/null; then
   SUDO=""
   [ "$(id -u)" = 0 ] || SUDO="sudo"

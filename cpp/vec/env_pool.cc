@@ -322,6 +322,17 @@ void EnvPool::Step(const double* actions, const StepBuffers& out) {
   if (out.reset_mask) std::memcpy(out.reset_mask, reset.data(), n);
 }
 
+void EnvPool::SetState(int i, const std::vector<double>& state) {
+  Slot& s = *envs_.at(i);
+  if (static_cast<int>(state.size()) != s.env->StateSize()) {
+    throw std::invalid_argument("env " + std::to_string(i) + ": a state has " +
+                                std::to_string(s.env->StateSize()) + " values, got " +
+                                std::to_string(state.size()));
+  }
+  s.env->SetState(state);
+  s.needs_reset = false;
+}
+
 void EnvPool::Observe(const StepBuffers& out) {
   std::vector<int> all(num_envs());
   for (int i = 0; i < num_envs(); ++i) {

@@ -81,6 +81,8 @@ class EnvPool {
              const std::vector<int64_t>& seeds, const StepBuffers& out);
   // One control step of every env; actions (N, 7) finite (checked by the caller).
   void Step(const double* actions, const StepBuffers& out);
+  // Puts env i in a full TaskEnv state (a replay); it continues from there.
+  void SetState(int i, const std::vector<double>& state);
   // Renders the current observations of every env (no stepping).
   void Observe(const StepBuffers& out);
 

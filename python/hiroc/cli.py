@@ -127,6 +127,33 @@ def _cmd_expert(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_render(args: argparse.Namespace) -> int:
+    """Render the tasks' initial scenes as a contact sheet (one row per task: agentview, then
+    eye-in-hand), and optionally record a scripted-expert rollout as an mp4 with the current
+    subgoal written on each frame."""
+    from hiroc.envs.record import contact_sheet, record_expert
+    from hiroc.tasks import normalize_suite
+
+    suite = normalize_suite(args.suite)
+    ids = [args.task] if args.task is not None else list(range(10))
+    if args.size < 16 or args.size > 1024:
+        raise ValueError(f"--size must be in 16..1024, got {args.size}")
+    if args.out:
+        sheet = contact_sheet(suite, ids, args.out, size=args.size, init_state=args.init_state)
+        print(f"wrote {args.out} ({sheet.shape[1]}x{sheet.shape[0]}, {len(ids)} tasks)")
+    if args.video:
+        if args.task is None:
+            raise ValueError("--video records one task: give --task")
+        result = record_expert(
+            suite, args.task, args.video, init_state=args.init_state, size=args.size
+        )
+        outcome = "success" if result["success"] else "failure"
+        print(f"wrote {args.video} ({result['steps']} steps, expert {outcome})")
+    if not args.out and not args.video:
+        raise ValueError("nothing to do: give --out SHEET.png and/or --video ROLLOUT.mp4")
+    return 0
+
+
 def _cmd_sim_init_states(args: argparse.Namespace) -> int:
     """Regenerate the fixed init states (NUM per task, deterministic in SEED) and write them
     atomically to hiroc/assets/init_states/<suite>.npz. Run after any change to the simulator:
@@ -196,6 +223,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="threads (default: the core's thread count)")
     p.add_argument("--json", metavar="PATH", help="also write every episode's result here")
     p.set_defaults(func=_cmd_expert)
+
+    p = sub.add_parser(
+        "render",
+        help="render the scenes as a contact sheet, or an expert rollout as an mp4",
+        description=_cmd_render.__doc__,
+    )
+    p.add_argument("--suite", required=True, help="spatial, object, goal or long")
+    p.add_argument("--task", type=int, help="only this task id (0..9; default: all ten)")
+    p.add_argument("--out", metavar="SHEET.png", help="write the contact sheet here")
+    p.add_argument("--video", metavar="ROLLOUT.mp4", help="record the expert on --task here")
+    p.add_argument("--init-state", type=int, default=0, help="fixed init state (default 0)")
+    p.add_argument("--size", type=int, default=128, help="camera image side (default 128)")
+    p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser(
         "sim",

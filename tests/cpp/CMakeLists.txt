@@ -18,3 +18,10 @@ add_executable(sensor_noise_test sensor_noise_test.cc)
 target_link_libraries(sensor_noise_test PRIVATE hiroc_imgproc GTest::gtest_main)
 hiroc_target_options(sensor_noise_test)
 gtest_discover_tests(sensor_noise_test)
+
+add_executable(render_test render_test.cc)
+target_link_libraries(render_test PRIVATE hiroc_vec GTest::gtest_main)
+target_compile_definitions(render_test PRIVATE
+  HIROC_BDDL_ROOT="${PROJECT_SOURCE_DIR}/python/hiroc/assets/libero/bddl")
+hiroc_target_options(render_test)
+gtest_discover_tests(render_test)

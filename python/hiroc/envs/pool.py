@@ -182,8 +182,19 @@ class EnvPool:
         )
 
     def get_state(self, env: int) -> np.ndarray:
-        """The full state of env `env` (world + tracker), float64."""
+        """The full state of env `env` (world + tracker), float64 (as `hiroc.sim.World`'s)."""
         return self._pool.get_state(env)
+
+    def set_state(self, env: int, state: Any) -> None:
+        """Puts env `env` in a full state from `get_state` or `hiroc.sim.World.get_state`."""
+        self._pool.set_state(env, np.ascontiguousarray(state, dtype=np.float64))
+        self._needs_reset = False
+
+    def observe(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """The current observations of every env, rendered again (nothing steps)."""
+        buffers = self._buffers()
+        self._pool.observe(buffers)
+        return self._observation(buffers), self._info(buffers)
 
     # ---- helpers ----
     def _per_env(self, value: Any, ids: list[int], name: str, offset: bool) -> list[int]:
