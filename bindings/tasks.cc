@@ -1,6 +1,7 @@
 // Binds cpp/tasks: suites and task specs (instruction, limits, subgoal plan, parsed BDDL).
 #include <pybind11/stl.h>
 
+#include "cpp/tasks/task_env.h"
 #include "cpp/tasks/task_spec.h"
 
 namespace py = pybind11;
@@ -58,6 +59,7 @@ void InitTasks(py::module_& m) {
     return LoadTask(root, ParseSuite(suite), task_id);
   });
   m.def("parse_bddl", &ParseBddl, py::arg("text"), py::arg("source") = "<string>");
+  m.def("with_distractors", &WithDistractors, py::arg("spec"), py::arg("count"), py::arg("seed"));
   m.attr("TASKS_PER_SUITE") = kTasksPerSuite;
 }
 

@@ -394,6 +394,42 @@ void TaskEnv::Reset(const std::vector<double>& init_state) {
   }
 }
 
+TaskSpec WithDistractors(const TaskSpec& spec, int count, uint64_t seed) {
+  if (count < 0 || count > 6) throw std::invalid_argument("distractor count must be 0..6");
+  static const char* const kCandidates[] = {
+      "alphabet_soup", "cream_cheese", "tomato_sauce", "ketchup",        "butter",
+      "bbq_sauce",     "milk",         "orange_juice", "salad_dressing", "chocolate_pudding"};
+  TaskSpec out = spec;
+  BddlProblem& p = out.problem;
+  std::string table;
+  for (const Region& r : p.regions) {
+    if (IsTableName(r.target)) table = r.target;
+  }
+  if (table.empty()) {
+    throw std::invalid_argument(spec.name + ": no table region to place distractors on");
+  }
+  std::vector<std::string> free;
+  for (const char* c : kCandidates) {
+    bool present = false;
+    for (const auto& e : p.objects) present = present || e.category == c;
+    if (!present) free.push_back(c);
+  }
+  std::mt19937_64 rng(seed);
+  std::shuffle(free.begin(), free.end(), rng);
+  for (int k = 0; k < count && k < static_cast<int>(free.size()); ++k) {
+    Region region;
+    region.name = "distractor_region_" + std::to_string(k + 1);
+    region.target = table;
+    // the reachable middle of the table in BDDL coordinates; the sampler keeps clear of others
+    region.ranges = {{-0.25, -0.3, 0.15, 0.3}};
+    p.regions.push_back(region);
+    const std::string name = "distractor_" + free[k] + "_" + std::to_string(k + 1);
+    p.objects.push_back({name, free[k]});
+    p.init.push_back({"on", {name, region.FullName()}});
+  }
+  return out;
+}
+
 std::vector<double> TaskEnv::SampleInitState(uint64_t seed) {
   std::mt19937_64 rng(seed);
   auto uniform = [&](double lo, double hi) {

@@ -35,6 +35,11 @@ struct StepResult {
   int subgoal_index = 0;       // the first subgoal not yet complete (== number of subgoals when done)
 };
 
+// The task with `count` distractor objects added (LIBERO-Plus object layout): small household
+// items the scene does not already hold, placed on the table's free space by SampleInitState.
+// Goal and subgoal plan are unchanged. Deterministic in `seed`.
+TaskSpec WithDistractors(const TaskSpec& spec, int count, uint64_t seed);
+
 class TaskEnv {
  public:
   explicit TaskEnv(const TaskSpec& spec, const sim::WorldConfig& config = {});

@@ -7,7 +7,8 @@
     light         light colour, direction and intensity
     background    table, wall and floor patterns and colours
     sensor_noise  the agentview image blurred (motion, Gaussian, zoom, glass) or fogged
-    layout        movable objects start moved from their init spots
+    layout        distractor objects added (1-3 by level) and movable objects moved from
+                  their init spots
 
 Levels scale how far each goes; a seed draws the concrete change, once per env. Parse
 `"camera:3"`, `"sensor_noise"` (level 3) or `"all"` with `parse_perturbations`.

@@ -98,11 +98,21 @@ class EnvPool:
         self.specs = [get_task(self.suite, t) for t in self.task_ids]  # raises for a bad id
         self.perturbations: list[Perturbation] = parse_perturbations(perturbations)
         core_specs = [_core.load_task(str(BDDL_ROOT), self.suite, t) for t in self.task_ids]
+        layout = next((p for p in self.perturbations if p.family == "layout"), None)
+        if layout is not None:
+            # LIBERO-Plus layout: distractors join the scene, so the fixed init states (which
+            # lack them) no longer fit: those envs sample fresh init states from their seeds
+            count = (layout.level + 1) // 2
+            core_specs = [
+                _core.with_distractors(s, count, perturbation_seed * 100003 + i)
+                for i, s in enumerate(core_specs)
+            ]
         self._pool = _core.EnvPool(
             core_specs, render, self.height, self.width, list(self.cameras), gl_backend, autoreset
         )
-        for i, t in enumerate(self.task_ids):
-            self._pool.set_init_states(i, load_init_states(self.suite, t))
+        if layout is None:
+            for i, t in enumerate(self.task_ids):
+                self._pool.set_init_states(i, load_init_states(self.suite, t))
         self.instructions = [s.language for s in self.specs]
         language = next((p for p in self.perturbations if p.family == "language"), None)
         if language is not None:
