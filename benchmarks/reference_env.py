@@ -26,17 +26,17 @@ import sys
 import time
 
 # Per-core speed: no thread pools anywhere. These must be set before numpy, numba, mujoco or
-# Mesa are loaded. LP_NUM_THREADS=1 keeps Mesa's llvmpipe (the software rasteriser behind
-# OSMesa and EGL on a machine without a GPU) from rendering on every core.
+# Mesa are loaded. LP_NUM_THREADS=0 makes Mesa's llvmpipe (the software rasteriser behind
+# OSMesa and EGL on a machine without a GPU) rasterise in the calling thread: one core.
 for _var in (
     "OMP_NUM_THREADS",
     "OPENBLAS_NUM_THREADS",
     "MKL_NUM_THREADS",
     "NUMEXPR_NUM_THREADS",
     "NUMBA_NUM_THREADS",
-    "LP_NUM_THREADS",
 ):
     os.environ.setdefault(_var, "1")
+os.environ.setdefault("LP_NUM_THREADS", "0")
 
 CAMERAS = ["agentview", "robot0_eye_in_hand"]
 SIZE = 128

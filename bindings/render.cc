@@ -36,6 +36,11 @@ void InitRender(py::module_& m) {
           "write",
           [](render::VideoWriter& v, CArray<uint8_t> rgb, const std::string& caption) {
             CheckImage(rgb);
+            if (rgb.shape(0) != v.height() || rgb.shape(1) != v.width()) {
+              throw py::value_error("frame is " + std::to_string(rgb.shape(0)) + "x" +
+                                    std::to_string(rgb.shape(1)) + " but the video is " +
+                                    std::to_string(v.height()) + "x" + std::to_string(v.width()));
+            }
             v.Write(rgb.data(), caption);
           },
           py::arg("rgb").noconvert(), py::arg("caption") = "")

@@ -32,3 +32,18 @@ def test_sim_benchmark_quick_runs():
     assert "random steps/s" in res.stdout and "machine:" in res.stdout
     for suite in ("spatial", "object", "goal", "long"):
         assert suite in res.stdout
+
+
+@pytest.mark.slow
+def test_env_throughput_benchmark_quick_runs():
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "env_throughput.py"), "--quick"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    out = res.stdout
+    assert "machine:" in out and "LP_NUM_THREADS" in out
+    for row in ("physics only", "render only", "step + render", "thread scaling", "RSS, 64-env"):
+        assert row in out, row
+    assert "LIBERO OffScreenRenderEnv" in out and "reference: skipped" in out

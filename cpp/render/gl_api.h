@@ -16,7 +16,7 @@ namespace hiroc::render {
   X(PFNGLGETINTEGERVPROC, GetIntegerv) X(PFNGLENABLEPROC, Enable)                           \
   X(PFNGLDISABLEPROC, Disable) X(PFNGLVIEWPORTPROC, Viewport) X(PFNGLSCISSORPROC, Scissor)  \
   X(PFNGLCLEARBUFFERFVPROC, ClearBufferfv) X(PFNGLCLEARBUFFERIVPROC, ClearBufferiv)         \
-  X(PFNGLDRAWARRAYSPROC, DrawArrays) X(PFNGLREADPIXELSPROC, ReadPixels)                     \
+  X(PFNGLDRAWELEMENTSPROC, DrawElements) X(PFNGLREADPIXELSPROC, ReadPixels)                     \
   X(PFNGLPIXELSTOREIPROC, PixelStorei) X(PFNGLFINISHPROC, Finish)                           \
   X(PFNGLGENBUFFERSPROC, GenBuffers) X(PFNGLDELETEBUFFERSPROC, DeleteBuffers)               \
   X(PFNGLBINDBUFFERPROC, BindBuffer) X(PFNGLBUFFERDATAPROC, BufferData)                     \

@@ -24,6 +24,8 @@ class VideoWriter {
   void Write(const uint8_t* rgb, const std::string& caption);
   void Close();  // finishes the file and moves it into place
   int frames() const { return frames_; }
+  int height() const { return height_; }
+  int width() const { return width_; }
 
  private:
   struct Impl;

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
+#include <string>
+#include <unordered_map>
 
 #include "cpp/render/gl_api.h"
 #include "cpp/render/mesh.h"
@@ -23,7 +25,6 @@ namespace {
 
 constexpr double kFar = 10.0;
 constexpr int kMaxImageSide = 4096;
-constexpr int kMaxFramebufferSide = 4096;  // tiles beyond one such framebuffer render in passes
 
 Isometry3d PoseFrom(const Vector3d& pos, const Quaterniond& q) {
   Isometry3d t = Isometry3d::Identity();
@@ -74,6 +75,23 @@ void Scenery(const Vector3d& half, const Vector3d& center, Material material, co
   sim::Shape box;
   box.size = half;
   AppendShape(box, Isometry3d(Eigen::Translation3d(center)), s, out);
+}
+
+// Merges bit-identical vertices; `indices` lists the triangles over `unique`.
+void IndexVertices(const std::vector<Vertex>& verts, std::vector<Vertex>* unique,
+                   std::vector<GLuint>* indices) {
+  struct Hash {
+    size_t operator()(const std::string& k) const { return std::hash<std::string>()(k); }
+  };
+  std::unordered_map<std::string, GLuint, Hash> seen;
+  seen.reserve(verts.size());
+  indices->reserve(verts.size());
+  for (const Vertex& v : verts) {
+    const std::string key(reinterpret_cast<const char*>(&v), sizeof(Vertex));
+    const auto [it, added] = seen.emplace(key, static_cast<GLuint>(unique->size()));
+    if (added) unique->push_back(v);
+    indices->push_back(it->second);
+  }
 }
 
 }  // namespace
@@ -130,7 +148,6 @@ struct SceneRenderer::Gl {
   GLuint program = 0, fbo = 0, color_rb = 0, seg_rb = 0, depth_rb = 0;
   GLuint body_buffer = 0, body_texture = 0, patterns = 0;
   size_t body_capacity = 0;  // floats
-  int fb_cols = 0, fb_rows = 0;
   GLint u_patterns = -1, u_bodies = -1, u_body_base = -1, u_view_proj = -1, u_cam_pos = -1, u_ambient = -1,
         u_light_dir = -1, u_light_color = -1, u_backdrop = -1, u_table_color = -1, u_wall_color = -1, u_floor_color = -1;
 
@@ -156,8 +173,8 @@ struct SceneRenderer::Gl {
 };
 
 struct SceneRenderer::Slot {
-  GLuint vao = 0, vbo = 0;
-  GLsizei vertices = 0;
+  GLuint vao = 0, vbo = 0, ebo = 0;
+  GLsizei indices = 0;
   int bodies = 0;  // dynamic bodies (slot 0 of the matrix table is the world frame)
 };
 
@@ -220,6 +237,7 @@ SceneRenderer::SceneRenderer(int height, int width, const std::vector<Camera>& c
   g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_WRAP_T, GL_REPEAT);
   g.Enable(GL_DEPTH_TEST);
   gl_->Check("renderer setup");
+  MakeFramebuffer();
 }
 
 SceneRenderer::~SceneRenderer() {
@@ -230,6 +248,7 @@ SceneRenderer::~SceneRenderer() {
     if (!s) continue;
     g.DeleteVertexArrays(1, &s->vao);
     g.DeleteBuffers(1, &s->vbo);
+    g.DeleteBuffers(1, &s->ebo);
   }
   g.DeleteBuffers(1, &gl_->body_buffer);
   g.DeleteTextures(1, &gl_->body_texture);
@@ -297,12 +316,21 @@ void SceneRenderer::SetScene(int slot, const tasks::TaskEnv& env) {
     slots_[slot] = std::make_unique<Slot>();
     g.GenVertexArrays(1, &slots_[slot]->vao);
     g.GenBuffers(1, &slots_[slot]->vbo);
+    g.GenBuffers(1, &slots_[slot]->ebo);
   }
+  // shared corners drawn once: llvmpipe's vertex stage (shading and its per-vertex bookkeeping)
+  // costs as much as the pixels at this size, and indexing cuts it several times over
+  std::vector<Vertex> unique;
+  std::vector<GLuint> indices;
+  IndexVertices(verts, &unique, &indices);
   Slot& s = *slots_[slot];
   g.BindVertexArray(s.vao);
   g.BindBuffer(GL_ARRAY_BUFFER, s.vbo);
-  g.BufferData(GL_ARRAY_BUFFER, static_cast<GLsizeiptr>(verts.size() * sizeof(Vertex)),
-               verts.data(), GL_STATIC_DRAW);
+  g.BufferData(GL_ARRAY_BUFFER, static_cast<GLsizeiptr>(unique.size() * sizeof(Vertex)),
+               unique.data(), GL_STATIC_DRAW);
+  g.BindBuffer(GL_ELEMENT_ARRAY_BUFFER, s.ebo);
+  g.BufferData(GL_ELEMENT_ARRAY_BUFFER, static_cast<GLsizeiptr>(indices.size() * sizeof(GLuint)),
+               indices.data(), GL_STATIC_DRAW);
   const GLsizei stride = sizeof(Vertex);
   g.EnableVertexAttribArray(0);
   g.VertexAttribPointer(0, 3, GL_FLOAT, GL_FALSE, stride,
@@ -316,33 +344,28 @@ void SceneRenderer::SetScene(int slot, const tasks::TaskEnv& env) {
   g.EnableVertexAttribArray(3);
   g.VertexAttribIPointer(3, 3, GL_INT, stride, reinterpret_cast<void*>(offsetof(Vertex, body)));
   g.BindVertexArray(0);
-  s.vertices = static_cast<GLsizei>(verts.size());
+  s.indices = static_cast<GLsizei>(indices.size());
   s.bodies = world.num_bodies();
   gl_->Check("scene upload");
 }
 
-void SceneRenderer::EnsureFramebuffer(int tiles) {
-  const int cols = std::max(1, std::min(tiles, kMaxFramebufferSide / width_));
-  const int rows = std::max(1, std::min((tiles + cols - 1) / cols, kMaxFramebufferSide / height_));
-  if (cols == gl_->fb_cols && rows == gl_->fb_rows) return;
+void SceneRenderer::MakeFramebuffer() {
   const GlApi& g = gl_->api;
-  const int w = cols * width_, h = rows * height_;
   g.BindFramebuffer(GL_FRAMEBUFFER, gl_->fbo);
   g.BindRenderbuffer(GL_RENDERBUFFER, gl_->color_rb);
-  g.RenderbufferStorage(GL_RENDERBUFFER, GL_RGBA8, w, h);
+  g.RenderbufferStorage(GL_RENDERBUFFER, GL_RGBA8, width_, height_);
   g.FramebufferRenderbuffer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_RENDERBUFFER, gl_->color_rb);
   g.BindRenderbuffer(GL_RENDERBUFFER, gl_->seg_rb);
-  g.RenderbufferStorage(GL_RENDERBUFFER, GL_R32I, w, h);
+  g.RenderbufferStorage(GL_RENDERBUFFER, GL_R32I, width_, height_);
   g.FramebufferRenderbuffer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT1, GL_RENDERBUFFER, gl_->seg_rb);
   g.BindRenderbuffer(GL_RENDERBUFFER, gl_->depth_rb);
-  g.RenderbufferStorage(GL_RENDERBUFFER, GL_DEPTH_COMPONENT32F, w, h);
+  g.RenderbufferStorage(GL_RENDERBUFFER, GL_DEPTH_COMPONENT32F, width_, height_);
   g.FramebufferRenderbuffer(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, gl_->depth_rb);
   if (g.CheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE) {
-    throw std::runtime_error("the offscreen framebuffer (" + std::to_string(w) + "x" +
-                             std::to_string(h) + ") is incomplete");
+    throw std::runtime_error("the offscreen framebuffer (" + std::to_string(width_) + "x" +
+                             std::to_string(height_) + ") is incomplete");
   }
-  gl_->fb_cols = cols;
-  gl_->fb_rows = rows;
+  g.BindFramebuffer(GL_FRAMEBUFFER, 0);
   gl_->Check("framebuffer");
 }
 
@@ -392,7 +415,6 @@ void SceneRenderer::Render(const std::vector<int>& slots,
   ctx_->MakeCurrent();
   const GlApi& g = gl_->api;
   const int tiles = n * cams;
-  EnsureFramebuffer(tiles);
   EnsureBodyTable(bodies_.size());
   g.UseProgram(gl_->program);
   g.ActiveTexture(GL_TEXTURE0);
@@ -405,102 +427,86 @@ void SceneRenderer::Render(const std::vector<int>& slots,
   const GLenum draw[2] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1};
   g.DrawBuffers(out.seg ? 2 : 1, draw);
 
-  const int cols = gl_->fb_cols, rows = gl_->fb_rows, per_pass = cols * rows;
-  const int fb_w = cols * width_;
   const size_t image = static_cast<size_t>(height_) * width_;
   const SceneLook default_look;
-  for (int first = 0; first < tiles; first += per_pass) {
-    const int count = std::min(per_pass, tiles - first);
-    std::vector<double> nears(count);
-    const int used_rows = (count + cols - 1) / cols;
-    const int fb_h = used_rows * height_;
-    const GLfloat clear_color[4] = {0.55f, 0.56f, 0.58f, 1.0f};
-    const GLfloat clear_depth = 1.0f;
-    const GLint clear_seg[4] = {sim::World::kScenery, 0, 0, 0};
-    g.Disable(GL_SCISSOR_TEST);
+  const GLfloat clear_color[4] = {0.55f, 0.56f, 0.58f, 1.0f};
+  const GLfloat clear_depth = 1.0f;
+  const GLint clear_seg[4] = {sim::World::kScenery, 0, 0, 0};
+  g.Viewport(0, 0, width_, height_);
+  g.PixelStorei(GL_PACK_ALIGNMENT, 1);
+  pixels_.resize(image * 4);
+  if (out.depth) depths_.resize(image);
+  // One tile per pass, always at the framebuffer's origin: an env's image is then the same bytes
+  // whatever else is in the batch (a tile offset would change the rasterizer's rounding).
+  for (int t = 0; t < tiles; ++t) {
+    const int env = t / cams;
+    const Camera camera = cameras_[t % cams];
+    const SceneLook& look = looks.empty() ? default_look : looks[env];
+    CameraView view;
+    if (camera == Camera::kAgentview) {
+      view = AgentviewCamera(*envs[env]);
+      view.pose = look.agentview_offset * view.pose;
+      view.fovy_deg = look.agentview_fovy_deg;
+    } else {
+      view = EyeInHandCamera(envs[env]->world());
+    }
+    const Matrix4f vp = ViewProjection(view, static_cast<double>(width_) / height_);
+    const Vector3f eye = view.pose.translation().cast<float>();
     g.ClearBufferfv(GL_COLOR, 0, clear_color);
     if (out.seg) g.ClearBufferiv(GL_COLOR, 1, clear_seg);
     g.ClearBufferfv(GL_DEPTH, 0, &clear_depth);
-    g.Enable(GL_SCISSOR_TEST);
-    for (int k = 0; k < count; ++k) {
-      const int t = first + k, env = t / cams;
-      const Camera camera = cameras_[t % cams];
-      const SceneLook& look = looks.empty() ? default_look : looks[env];
-      CameraView view;
-      if (camera == Camera::kAgentview) {
-        view = AgentviewCamera(*envs[env]);
-        view.pose = look.agentview_offset * view.pose;
-        view.fovy_deg = look.agentview_fovy_deg;
-      } else {
-        view = EyeInHandCamera(envs[env]->world());
-      }
-      const Matrix4f vp = ViewProjection(view, static_cast<double>(width_) / height_);
-      const Vector3f eye = view.pose.translation().cast<float>();
-      nears[k] = view.near;
-      // tile k sits at column k % cols, row k / cols counted from the top
-      // the scissor too: llvmpipe's guard band would otherwise rasterize big triangles (floor,
-      // walls) across the neighbouring tiles before discarding them
-      const int x = (k % cols) * width_, y = fb_h - (k / cols + 1) * height_;
-      g.Viewport(x, y, width_, height_);
-      g.Scissor(x, y, width_, height_);
-      g.UniformMatrix4fv(gl_->u_view_proj, 1, GL_FALSE, vp.data());
-      g.Uniform3fv(gl_->u_cam_pos, 1, eye.data());
-      g.Uniform3fv(gl_->u_ambient, 1, look.ambient.data());
-      g.Uniform3fv(gl_->u_light_dir, 1, look.light_dir.data());
-      g.Uniform3fv(gl_->u_light_color, 1, look.light_color.data());
-      g.Uniform3i(gl_->u_backdrop, static_cast<int>(look.table), static_cast<int>(look.wall),
-                  static_cast<int>(look.floor));
-      g.Uniform3fv(gl_->u_table_color, 1, look.table_color.data());
-      g.Uniform3fv(gl_->u_wall_color, 1, look.wall_color.data());
-      g.Uniform3fv(gl_->u_floor_color, 1, look.floor_color.data());
-      g.Uniform1i(gl_->u_body_base, base[env]);
-      const Slot& slot = *slots_[slots[env]];
-      g.BindVertexArray(slot.vao);
-      g.DrawArrays(GL_TRIANGLES, 0, slot.vertices);
-    }
-    g.BindVertexArray(0);
+    g.UniformMatrix4fv(gl_->u_view_proj, 1, GL_FALSE, vp.data());
+    g.Uniform3fv(gl_->u_cam_pos, 1, eye.data());
+    g.Uniform3fv(gl_->u_ambient, 1, look.ambient.data());
+    g.Uniform3fv(gl_->u_light_dir, 1, look.light_dir.data());
+    g.Uniform3fv(gl_->u_light_color, 1, look.light_color.data());
+    g.Uniform3i(gl_->u_backdrop, static_cast<int>(look.table), static_cast<int>(look.wall),
+                static_cast<int>(look.floor));
+    g.Uniform3fv(gl_->u_table_color, 1, look.table_color.data());
+    g.Uniform3fv(gl_->u_wall_color, 1, look.wall_color.data());
+    g.Uniform3fv(gl_->u_floor_color, 1, look.floor_color.data());
+    g.Uniform1i(gl_->u_body_base, base[env]);
+    const Slot& slot = *slots_[slots[env]];
+    g.BindVertexArray(slot.vao);
+    g.DrawElements(GL_TRIANGLES, slot.indices, GL_UNSIGNED_INT, nullptr);
     gl_->Check("draw");
 
-    // read back the used rows and split them into tiles, flipping GL's bottom-up rows
-    g.PixelStorei(GL_PACK_ALIGNMENT, 1);
-    pixels_.resize(static_cast<size_t>(fb_w) * fb_h * 4);
+    // read back, flipping GL's bottom-up rows
     g.ReadBuffer(GL_COLOR_ATTACHMENT0);
-    g.ReadPixels(0, 0, fb_w, fb_h, GL_RGBA, GL_UNSIGNED_BYTE, pixels_.data());
-    if (out.depth) {
-      depths_.resize(static_cast<size_t>(fb_w) * fb_h);
-      g.ReadPixels(0, 0, fb_w, fb_h, GL_DEPTH_COMPONENT, GL_FLOAT, depths_.data());
-    }
+    g.ReadPixels(0, 0, width_, height_, GL_RGBA, GL_UNSIGNED_BYTE, pixels_.data());
+    if (out.depth) g.ReadPixels(0, 0, width_, height_, GL_DEPTH_COMPONENT, GL_FLOAT, depths_.data());
+    const size_t tile = static_cast<size_t>(t) * image;
     if (out.seg) {
-      segs_.resize(static_cast<size_t>(fb_w) * fb_h);
       g.ReadBuffer(GL_COLOR_ATTACHMENT1);
-      g.ReadPixels(0, 0, fb_w, fb_h, GL_RED_INTEGER, GL_INT, segs_.data());
+      // rows land bottom-up in the output and are flipped in place below
+      g.ReadPixels(0, 0, width_, height_, GL_RED_INTEGER, GL_INT, out.seg + tile);
+      for (int y = 0; y < height_ / 2; ++y) {
+        std::swap_ranges(out.seg + tile + static_cast<size_t>(y) * width_,
+                         out.seg + tile + static_cast<size_t>(y + 1) * width_,
+                         out.seg + tile + static_cast<size_t>(height_ - 1 - y) * width_);
+      }
     }
     gl_->Check("read-back");
-    for (int k = 0; k < count; ++k) {
-      const size_t t = static_cast<size_t>(first + k);
-      const int x0 = (k % cols) * width_;
-      for (int y = 0; y < height_; ++y) {
-        const int fb_row = fb_h - 1 - ((k / cols) * height_ + y);
-        const size_t src = static_cast<size_t>(fb_row) * fb_w + x0;
-        const size_t dst = t * image + static_cast<size_t>(y) * width_;
-        const uint8_t* p = pixels_.data() + 4 * src;
-        uint8_t* q = out.rgb + 3 * dst;
+    for (int y = 0; y < height_; ++y) {
+      const size_t src = static_cast<size_t>(height_ - 1 - y) * width_;
+      const size_t dst = tile + static_cast<size_t>(y) * width_;
+      const uint8_t* p = pixels_.data() + 4 * src;
+      uint8_t* q = out.rgb + 3 * dst;
+      for (int x = 0; x < width_; ++x) {
+        q[3 * x] = p[4 * x];
+        q[3 * x + 1] = p[4 * x + 1];
+        q[3 * x + 2] = p[4 * x + 2];
+      }
+      if (out.depth) {
         for (int x = 0; x < width_; ++x) {
-          q[3 * x] = p[4 * x];
-          q[3 * x + 1] = p[4 * x + 1];
-          q[3 * x + 2] = p[4 * x + 2];
+          const double ndc = 2.0 * depths_[src + x] - 1.0;
+          out.depth[dst + x] =
+              static_cast<float>(2 * view.near * kFar / (kFar + view.near - ndc * (kFar - view.near)));
         }
-        if (out.depth) {
-          for (int x = 0; x < width_; ++x) {
-            const double ndc = 2.0 * depths_[src + x] - 1.0, near = nears[k];
-            out.depth[dst + x] =
-                static_cast<float>(2 * near * kFar / (kFar + near - ndc * (kFar - near)));
-          }
-        }
-        if (out.seg) std::memcpy(out.seg + dst, segs_.data() + src, width_ * sizeof(int32_t));
       }
     }
   }
+  g.BindVertexArray(0);
   g.BindFramebuffer(GL_FRAMEBUFFER, 0);
 }
 

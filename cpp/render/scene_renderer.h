@@ -1,6 +1,6 @@
-// Batched offscreen rendering of task scenes: every env's cameras are tiles of one framebuffer,
-// drawn with one draw call per tile (body poses come from a matrix table the vertex shader reads)
-// and split on read-back into caller-owned arrays (num_envs, num_cams, H, W, ...), rows top-down.
+// Batched offscreen rendering of task scenes: one call draws every env's cameras (one indexed
+// draw per camera view, body poses from a matrix table the vertex shader reads, uploaded once per
+// call) and reads them into caller-owned arrays (num_envs, num_cams, H, W, ...), rows top-down.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -75,7 +75,7 @@ class SceneRenderer {
 
  private:
   struct Slot;
-  void EnsureFramebuffer(int tiles);
+  void MakeFramebuffer();
   void EnsureBodyTable(size_t floats);
 
   int height_, width_;
@@ -87,7 +87,6 @@ class SceneRenderer {
   std::vector<float> bodies_;      // 3 x 4 row-major matrices of every slot's bodies
   std::vector<uint8_t> pixels_;    // read-back staging
   std::vector<float> depths_;
-  std::vector<int32_t> segs_;
 };
 
 }  // namespace hiroc::render

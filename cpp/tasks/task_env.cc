@@ -420,8 +420,9 @@ TaskSpec WithDistractors(const TaskSpec& spec, int count, uint64_t seed) {
     Region region;
     region.name = "distractor_region_" + std::to_string(k + 1);
     region.target = table;
-    // the reachable middle of the table in BDDL coordinates; the sampler keeps clear of others
-    region.ranges = {{-0.25, -0.3, 0.15, 0.3}};
+    // the front middle of the table in BDDL coordinates, in both cameras' usual view; the
+    // sampler keeps clear of the other objects
+    region.ranges = {{-0.15, -0.25, 0.2, 0.25}};
     p.regions.push_back(region);
     const std::string name = "distractor_" + free[k] + "_" + std::to_string(k + 1);
     p.objects.push_back({name, free[k]});

@@ -109,12 +109,28 @@ void EnvPool::ResetOne(int i, int init_index) {
 }
 
 void EnvPool::ShiftObjects(Slot& s) {
-  // LIBERO-Plus object layout: each movable object moves up to layout_shift in the table plane,
-  // to a spot that keeps its plan-view circle clear of every other object's (else it stays)
+  // LIBERO-Plus object layout: each movable object standing on the table moves up to
+  // layout_shift in the table plane, to a spot that keeps its plan-view circle clear of every
+  // other object's (else it stays). Stacked things, their supports and things inside fixtures
+  // stay where they are: moving them would break the scene's init conditions.
   sim::World& w = s.env->world();
+  std::vector<char> movable(w.num_objects(), 0);
+  for (int o = 0; o < w.num_objects(); ++o) movable[o] = !w.object(o).model->fixture;
+  for (const tasks::Predicate& p : s.env->spec().problem.init) {
+    if ((p.op != "on" && p.op != "in") || p.args.size() != 2) continue;
+    const int o = w.FindObject(p.args[0]);
+    if (o < 0) continue;
+    const int support = w.FindObject(p.args[1]);
+    if (support >= 0) {
+      movable[o] = 0;
+      movable[support] = 0;
+    } else if (s.env->Site(p.args[1]).object >= 0) {
+      movable[o] = 0;  // in or on a fixture's region
+    }
+  }
   std::uniform_real_distribution<double> unit(-1, 1);
   for (int o = 0; o < w.num_objects(); ++o) {
-    if (w.object(o).model->fixture) continue;
+    if (!movable[o]) continue;
     Eigen::Isometry3d pose = w.ObjectPose(o);
     for (int attempt = 0; attempt < 20; ++attempt) {
       const Eigen::Vector2d d(unit(s.rng), unit(s.rng));
@@ -250,9 +266,9 @@ void EnvPool::Step(const double* actions, const StepBuffers& out) {
   if (config_.auto_reset == AutoReset::kDisabled) {
     for (int i = 0; i < n; ++i) {
       if (envs_[i]->needs_reset) {
-        throw std::invalid_argument("env " + std::to_string(i) +
-                                    " has finished its episode (or was never reset); reset it "
-                                    "before stepping (auto-reset is off)");
+        throw std::runtime_error("env " + std::to_string(i) +
+                                 " has finished its episode (or was never reset); reset it "
+                                 "before stepping (auto-reset is off)");
       }
     }
   }

@@ -34,9 +34,13 @@ MAX_IMAGE_SIDE = 4096
 def image_size(camera_size: int | Sequence[int]) -> tuple[int, int]:
     """`128` or `(height, width)` -> (height, width), checked."""
     if isinstance(camera_size, (int, np.integer)):
-        size = (int(camera_size), int(camera_size))
-    else:
+        size: tuple = (int(camera_size), int(camera_size))
+    elif isinstance(camera_size, (tuple, list)) and all(
+        isinstance(s, (int, np.integer)) for s in camera_size
+    ):
         size = tuple(int(s) for s in camera_size)
+    else:
+        size = ()
     if len(size) != 2 or not all(1 <= s <= MAX_IMAGE_SIDE for s in size):
         raise ValueError(
             f"camera_size must be a side or (height, width) in 1..{MAX_IMAGE_SIDE}, "
@@ -77,7 +81,14 @@ class EnvPool:
         self.suite = normalize_suite(suite)
         if isinstance(task_ids, (int, np.integer)):
             task_ids = [int(task_ids)] * (1 if num_envs is None else num_envs)
-        elif num_envs is not None and num_envs != len(task_ids):
+        else:
+            try:
+                task_ids = list(task_ids)
+            except TypeError:
+                raise TypeError(f"task_ids must be an int or ints, got {task_ids!r}") from None
+            if not all(isinstance(t, (int, np.integer)) for t in task_ids):
+                raise TypeError(f"task ids must be integers, got {task_ids!r}")
+        if num_envs is not None and num_envs != len(task_ids):
             raise ValueError(f"num_envs={num_envs} but {len(task_ids)} task ids were given")
         self.task_ids = [int(t) for t in task_ids]
         if not self.task_ids:
@@ -163,6 +174,8 @@ class EnvPool:
         self._pool.reset(ids, states, seeds, buffers)
         if env_ids is None:
             self._needs_reset = False
+        else:
+            self._pool.observe(buffers)  # every row, not just the reset ones
         return self._observation(buffers), self._info(buffers)
 
     def step(
@@ -211,14 +224,15 @@ class EnvPool:
         if value is None:
             return [-1] * len(ids)
         if isinstance(value, (int, np.integer)):
-            if value < 0:
-                raise ValueError(f"{name} must be >= 0, got {value}")
-            return [int(value) + (k if offset else 0) for k in range(len(ids))]
-        values = [int(v) for v in value]
+            values = [int(value) + (k if offset else 0) for k in range(len(ids))]
+        else:
+            values = [int(v) for v in value]
         if len(values) != len(ids):
             raise ValueError(f"{name}: {len(values)} values for {len(ids)} envs")
         if any(v < 0 for v in values):
-            raise ValueError(f"{name} values must be >= 0")
+            raise ValueError(f"{name} must be >= 0, got {value}")
+        if any(v >= 2**62 for v in values):
+            raise ValueError(f"{name} must be < 2**62, got {value}")
         return values
 
     def _buffers(self, step: bool = False) -> dict[str, np.ndarray]:
