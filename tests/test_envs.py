@@ -16,10 +16,10 @@ from gymnasium.utils.env_checker import check_env
 
 from hiroc import _core
 from hiroc.envs import FAMILIES, EnvPool, LiberoVectorEnv, parse_perturbations
-from hiroc.envs.perturb import Perturbation
+from hiroc.envs.perturb import Perturbation, core_arguments
 from hiroc.sim import World
 from hiroc.sim.init_states import load_init_states
-from hiroc.tasks import SUITES, get_task
+from hiroc.tasks import BDDL_ROOT, SUITES, get_task
 
 IMAGE_KEYS = ("agentview_image", "eye_in_hand_image")
 MIN_TARGET_PIXELS = 20  # at 128x128
@@ -645,6 +645,38 @@ def test_layout_adds_distractors_to_the_scene():
             if level == 5:
                 seen |= {k - len(names[i]) for k in extra}
     assert seen == {0, 1, 2}  # each of the three distractors shows somewhere
+
+
+def test_layout_shift_keeps_stacks_and_drawer_contents():
+    # spatial 5: a bowl stands on the ramekin; spatial 3: a bowl sits in the top drawer. Shifting
+    # them would break the scene's init conditions, so they stay; a free bowl does move.
+    for task, kept in ((5, "akita_black_bowl_1"), (3, "akita_black_bowl_1")):
+        names = World("spatial", task).object_names
+        k = names.index(kept)
+        shifted = _core.EnvPool(
+            [_core.load_task(str(BDDL_ROOT), "spatial", task)], False, 8, 8, [], "auto", "next_step"
+        )
+        shifted.set_init_states(0, load_init_states("spatial", task))
+        args = core_arguments([Perturbation("layout", 5)], 4, 0.9)
+        shifted.set_perturbation(0, **args)
+        shifted.reset([0], [0], [4], {})
+        moved = World("spatial", task)
+        moved.set_state(shifted.get_state(0))
+        base = World("spatial", task)
+        base.reset(init_state=0)
+        assert np.array_equal(moved.observe()["object_poses"][k], base.observe()["object_poses"][k])
+        assert not np.array_equal(moved.observe()["object_poses"], base.observe()["object_poses"])
+
+
+def test_partial_reset_returns_every_row():
+    pool = EnvPool("goal", [0, 1])
+    pool.reset(seed=0)
+    for _ in range(3):
+        stepped, *_ = pool.step(np.zeros((2, 7)))
+    obs, info = pool.reset(seed=5, env_ids=[1])
+    assert np.array_equal(obs["agentview_image"][0], stepped["agentview_image"][0])
+    assert np.array_equal(obs["state"][0], stepped["state"][0])
+    assert info["episode_step"].tolist() == [3, 0]
 
 
 def test_perturbations_are_seeded():

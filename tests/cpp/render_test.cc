@@ -3,7 +3,7 @@
 // pool steps exactly as lone TaskEnvs do.
 #include <gtest/gtest.h>
 
-#include <cstdlib>
+#include <cstring>
 #include <set>
 #include <vector>
 
@@ -55,15 +55,8 @@ TEST(SceneRendererTest, BatchEqualsAloneAndRepeats) {
   std::vector<uint8_t> both(2 * per), alone(per), again(2 * per);
   r.Render({0, 1}, {&a, &b}, {}, {both.data()});
   r.Render({1}, {&b}, {}, {alone.data()});
-  // the same image up to interpolation rounding: the tile's place in the framebuffer changes
-  // the last bit of a few pixels
-  int differ = 0;
-  for (size_t k = 0; k < per; ++k) {
-    const int d = std::abs(both[per + k] - alone[k]);
-    EXPECT_LE(d, 1);
-    differ += d != 0;
-  }
-  EXPECT_LT(differ, static_cast<int>(per / 1000));
+  // each view is drawn at the framebuffer's origin, so batch company changes nothing
+  EXPECT_EQ(0, std::memcmp(both.data() + per, alone.data(), per));
   r.Render({0, 1}, {&a, &b}, {}, {again.data()});
   EXPECT_EQ(both, again);
 }
@@ -110,7 +103,7 @@ TEST(EnvPoolTest, DisabledAutoResetRefusesFinishedEnvs) {
   config.auto_reset = vec::AutoReset::kDisabled;
   vec::EnvPool pool({Task(tasks::Suite::kSpatial, 0)}, config);
   std::vector<double> zero(7, 0.0);
-  EXPECT_THROW(pool.Step(zero.data(), {}), std::invalid_argument);  // never reset
+  EXPECT_THROW(pool.Step(zero.data(), {}), std::runtime_error);  // never reset
   pool.Reset({0}, {-1}, {5}, {});
   EXPECT_NO_THROW(pool.Step(zero.data(), {}));
   EXPECT_THROW(pool.Reset({3}, {-1}, {-1}, {}), std::invalid_argument);
