@@ -111,7 +111,7 @@ def memcpy_gbps(nbytes: int) -> float:
 
 
 PEAK_SCRIPT = """
-import gc, json, sys
+import ctypes, gc, json, sys
 sys.path.insert(0, {here!r})
 import kernels as k
 x = k.loss_inputs({b}, {t})
@@ -119,6 +119,7 @@ def rss(key):
     return next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith(key))
 k.run_loss({backend!r}, *x)  # warm-up: allocator and thread pools
 gc.collect()
+ctypes.CDLL("libc.so.6").malloc_trim(0)  # hand freed memory back, so the run below must map its own
 base = rss("VmRSS:")
 open("/proc/self/clear_refs", "w").write("5")  # reset the peak (VmHWM) to the current RSS
 out = k.run_loss({backend!r}, *x)
@@ -153,7 +154,7 @@ def bench_loss(b: int, t: int, repeat: int) -> tuple[list[tuple], dict]:
     extra = {
         "peak_mib_torch": mem_ref,
         "peak_mib_fused": mem_ours,
-        "memory_ratio": mem_ours / mem_ref,
+        "memory_ratio": mem_ours / mem_ref if mem_ref > 0 else float("nan"),
         "loss_rel_err": loss_rel,
         "grad_rel_err": grad_rel,
         "fused_gbps": moved / t_ours / 1e9,
