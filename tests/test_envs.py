@@ -832,3 +832,19 @@ def test_video_writer_rejects_a_frame_of_the_wrong_size(tmp_path):
     )
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
     assert done.returncode == 0 and done.stdout.strip() == "ValueError", done
+
+
+def test_osmesa_and_egl_render_the_same_scene():
+    images = {}
+    for backend in ("osmesa", "egl"):
+        try:
+            pool = EnvPool("long", [3], gl_backend=backend)
+        except RuntimeError as e:  # a machine may have only one of the two
+            assert "install" in str(e)
+            continue
+        assert pool.gl_backend.startswith(backend)
+        obs, _ = pool.reset(seed=1)
+        images[backend] = obs["agentview_image"]
+    assert images, "neither OSMesa nor EGL could make a context"
+    if len(images) == 2:
+        assert np.array_equal(images["osmesa"], images["egl"])
