@@ -835,16 +835,35 @@ def test_video_writer_rejects_a_frame_of_the_wrong_size(tmp_path):
 
 
 def test_osmesa_and_egl_render_the_same_scene():
+    # one backend per process (they share Mesa's GL dispatch), so each renders in a child
+    script = textwrap.dedent(
+        """
+        import sys
+        import numpy as np
+        from hiroc.envs import EnvPool
+        try:
+            pool = EnvPool("long", [3], gl_backend=sys.argv[1])
+        except RuntimeError as e:
+            assert "install" in str(e), e
+            sys.exit(3)  # this machine lacks the backend
+        obs, _ = pool.reset(seed=1)
+        sys.stdout.buffer.write(obs["agentview_image"].tobytes())
+        """
+    )
     images = {}
     for backend in ("osmesa", "egl"):
-        try:
-            pool = EnvPool("long", [3], gl_backend=backend)
-        except RuntimeError as e:  # a machine may have only one of the two
-            assert "install" in str(e)
-            continue
-        assert pool.gl_backend.startswith(backend)
-        obs, _ = pool.reset(seed=1)
-        images[backend] = obs["agentview_image"]
+        done = subprocess.run([sys.executable, "-c", script, backend], capture_output=True)
+        assert done.returncode in (0, 3), done.stderr.decode()
+        if done.returncode == 0:
+            images[backend] = done.stdout
     assert images, "neither OSMesa nor EGL could make a context"
     if len(images) == 2:
-        assert np.array_equal(images["osmesa"], images["egl"])
+        assert images["osmesa"] == images["egl"]
+        assert len(set(images["egl"])) > 50  # not a blank frame
+
+
+def test_mixing_gl_backends_in_one_process_is_refused():
+    used = EnvPool("spatial", [0]).gl_backend.split()[0]  # whichever this process renders with
+    other = "egl" if used == "osmesa" else "osmesa"
+    with pytest.raises(RuntimeError, match="cannot be mixed"):
+        EnvPool("spatial", [0], gl_backend=other)

@@ -5,6 +5,7 @@
 #include <dlfcn.h>
 
 #include <cstdlib>
+#include <mutex>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -190,23 +191,52 @@ GlBackend ParseGlBackend(const std::string& name) {
   throw std::invalid_argument("unknown GL backend '" + name + "'; choose auto, osmesa or egl");
 }
 
+namespace {
+
+// OSMesa and Mesa's EGL share one GL dispatch library (libglapi), so contexts of both kinds in one
+// process draw black: the first backend used holds for the process.
+std::mutex process_backend_mutex;
+GlBackend process_backend = GlBackend::kAuto;
+
+std::unique_ptr<GlContext> Make(GlBackend backend) {
+  if (backend == GlBackend::kOsmesa) return std::make_unique<OsmesaContext>();
+  return std::make_unique<EglContext>();
+}
+
+}  // namespace
+
 std::unique_ptr<GlContext> GlContext::Create(GlBackend backend) {
+  std::lock_guard<std::mutex> lock(process_backend_mutex);
   if (backend == GlBackend::kAuto) {
     const char* env = std::getenv("HIROC_GL");
     backend = ParseGlBackend(env ? env : "auto");
   }
-  if (backend == GlBackend::kOsmesa) return std::make_unique<OsmesaContext>();
-  if (backend == GlBackend::kEgl) return std::make_unique<EglContext>();
-  try {
-    return std::make_unique<OsmesaContext>();
-  } catch (const std::exception& osmesa) {
+  if (backend == GlBackend::kAuto) backend = process_backend;
+  if (process_backend != GlBackend::kAuto && backend != process_backend) {
+    throw std::runtime_error(
+        std::string("this process already renders with ") +
+        (process_backend == GlBackend::kOsmesa ? "OSMesa" : "EGL") +
+        "; OSMesa and EGL cannot be mixed in one process (they share Mesa's GL dispatch)");
+  }
+  std::unique_ptr<GlContext> ctx;
+  if (backend != GlBackend::kAuto) {
+    ctx = Make(backend);
+  } else {
     try {
-      return std::make_unique<EglContext>();
-    } catch (const std::exception& egl) {
-      throw std::runtime_error(std::string("no headless OpenGL: ") + osmesa.what() + " | " +
-                               egl.what());
+      backend = GlBackend::kOsmesa;
+      ctx = Make(backend);
+    } catch (const std::exception& osmesa) {
+      try {
+        backend = GlBackend::kEgl;
+        ctx = Make(backend);
+      } catch (const std::exception& egl) {
+        throw std::runtime_error(std::string("no headless OpenGL: ") + osmesa.what() + " | " +
+                                 egl.what());
+      }
     }
   }
+  process_backend = backend;
+  return ctx;
 }
 
 }  // namespace hiroc::render

@@ -21,8 +21,10 @@ class GlContext {
   virtual void* GetProcAddress(const char* name) const = 0;
   virtual std::string name() const = 0;  // e.g. "osmesa (llvmpipe ...)"
 
-  // kAuto reads HIROC_GL ("osmesa" / "egl") and otherwise tries OSMesa, then EGL. A missing
-  // library raises std::runtime_error saying which package to install.
+  // kAuto reads HIROC_GL ("osmesa" / "egl"), else keeps the backend this process already uses,
+  // else tries OSMesa, then EGL. A missing library raises std::runtime_error saying which package
+  // to install; asking for the other backend than the process already uses raises too (the two
+  // share Mesa's GL dispatch and cannot be mixed).
   static std::unique_ptr<GlContext> Create(GlBackend backend = GlBackend::kAuto);
 };
 
