@@ -872,6 +872,9 @@ void World::SetState(const double* in) {
   const double weld_fingers[2] = {s[0], s[1]};
   s += 2;
   Release();
+  // kept even without a grasp, so GetState gives back exactly what was set (no stale poses from
+  // an earlier episode's weld)
+  std::memcpy(grasp_attach_poses_, attach, sizeof(attach));
   auto set_body = [](dBodyID body, const double* v) {
     dBodySetPosition(body, v[0], v[1], v[2]);
     dQuaternion q = {v[3], v[4], v[5], v[6]};

@@ -154,6 +154,33 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_data_generate(args: argparse.Namespace) -> int:
+    """Record scripted-expert demos of a suite's tasks in LIBERO's HDF5 layout, with the subgoal
+    plan and a per-step subgoal index, plus the suite's action statistics. Only successful
+    episodes are kept; tasks whose file is already complete are skipped, so a killed run
+    resumes."""
+    from hiroc.data import generate
+    from hiroc.tasks import normalize_suite
+
+    suite = normalize_suite(args.suite)
+    ids = [args.task] if args.task is not None else list(range(10))
+    with _progress(args.demos_per_task * len(ids), "demo") as advance:
+        report = generate(suite, args.demos_per_task, args.out, ids, args.size, progress=advance)
+    short = [i for i, t in report.tasks.items() if t["demos"] < args.demos_per_task]
+    for task_id, t in report.tasks.items():
+        state = (
+            "kept (complete)" if t["skipped"] else f"{t['attempts']} episodes, {t['seconds']:.0f} s"
+        )
+        print(f"{suite:<8} {task_id:>2}  {t['demos']:>4} demos  {state}")
+    made = sum(t["demos"] for t in report.tasks.values() if not t["skipped"])
+    rate = 60 * made / report.seconds if report.seconds > 0 and made else 0.0
+    print(f"{report.demos} demos in {args.out} ({made} new, {rate:.0f} demos/min)")
+    if short:
+        print(f"warning: the expert fell short on task(s) {short}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_sim_init_states(args: argparse.Namespace) -> int:
     """Regenerate the fixed init states (NUM per task, deterministic in SEED) and write them
     atomically to hiroc/assets/init_states/<suite>.npz. Run after any change to the simulator:
@@ -238,6 +265,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser(
+        "data",
+        help="datasets: record expert demos (generate)",
+        description="Datasets. Run 'hiroc data COMMAND --help' for one command.",
+    )
+    data_parser = p
+    p.set_defaults(func=lambda _: (data_parser.print_help(sys.stderr), 2)[1])
+    data = p.add_subparsers(dest="data_command", metavar="COMMAND")
+    q = data.add_parser(
+        "generate",
+        help="record scripted-expert demos in LIBERO's HDF5 layout",
+        description=_cmd_data_generate.__doc__,
+    )
+    q.add_argument("--suite", required=True, help="spatial, object, goal or long")
+    q.add_argument("--demos-per-task", type=int, default=50, help="demos per task (default 50)")
+    q.add_argument("--out", required=True, metavar="DIR", help="dataset folder")
+    q.add_argument("--task", type=int, help="only this task id (0..9; default: all ten)")
+    q.add_argument("--size", type=int, default=128, help="camera image side (default 128)")
+    q.set_defaults(func=_cmd_data_generate)
+
+    p = sub.add_parser(
         "sim",
         help="simulator maintenance (init-states)",
         description="Simulator maintenance. Run 'hiroc sim COMMAND --help' for one command.",
@@ -265,7 +312,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
-    command = " ".join(c for c in (args.command, getattr(args, "sim_command", None)) if c)
+    sub_command = getattr(args, "sim_command", None) or getattr(args, "data_command", None)
+    command = " ".join(c for c in (args.command, sub_command) if c)
     try:
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError) as e:

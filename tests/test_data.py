@@ -1,0 +1,150 @@
+"""Expert demos in LIBERO's HDF5 layout: contents, replay, resuming, validation on read."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from hiroc import ActionTokenizer
+from hiroc.cli import main
+from hiroc.data import DatasetError, generate, load_task_demos, task_path
+from hiroc.sim import World
+
+SIZE = 32  # small frames keep the test quick; the layout is the same at 128
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demos")
+    report = generate("object", 2, out, task_ids=[1], camera_size=SIZE)
+    return out, report
+
+
+def test_generate_writes_libero_layout_with_subgoal_labels(dataset):
+    out, report = dataset
+    assert report.tasks[1]["demos"] == 2 and not report.tasks[1]["skipped"]
+    path = task_path(out, "object", 1)
+    assert path.parent.name == "libero_object" and path.name.endswith("_demo.hdf5")
+    with h5py.File(path) as f:
+        data = f["data"]
+        assert data.attrs["num_demos"] == 2
+        info = json.loads(data.attrs["problem_info"])
+        assert info["language_instruction"] == World("object", 1).spec.language
+        demo = data["demo_0"]
+        t = demo.attrs["num_samples"]
+        assert data.attrs["total"] == t + data["demo_1"].attrs["num_samples"]
+        shapes = {
+            "actions": (t, 7),
+            "robot_states": (t, 9),
+            "rewards": (t,),
+            "dones": (t,),
+            "subgoal_index": (t,),
+            "obs/agentview_rgb": (t, SIZE, SIZE, 3),
+            "obs/eye_in_hand_rgb": (t, SIZE, SIZE, 3),
+            "obs/gripper_states": (t, 2),
+            "obs/joint_states": (t, 7),
+            "obs/ee_states": (t, 6),
+        }
+        for key, shape in shapes.items():
+            assert demo[key].shape == shape, key
+        assert demo["rewards"][-1] == 1 and demo["rewards"][:-1].sum() == 0
+    td = load_task_demos(path)
+    plan = World("object", 1).spec.subgoals
+    assert td.subgoals == list(plan)
+    for d in td.demos:
+        index = d.subgoal_index
+        assert index[0] == 0 and (np.diff(index) >= 0).all()  # the plan in order
+        assert index[-1] == len(plan) - 1  # the last step completes the last subgoal
+        assert d.agentview_rgb.std() > 5  # real frames
+
+
+def test_demos_replay_in_the_simulator(dataset):
+    out, _ = dataset
+    demo = load_task_demos(task_path(out, "object", 1)).demos[1]
+    world = World("object", 1)
+    world.set_state(demo.init_state)
+    for t, action in enumerate(demo.actions):
+        assert np.array_equal(world.get_state(), demo.states[t]), t
+        _, info = world.step(action)
+    assert info.success
+
+
+def test_action_stats_are_written_beside_the_demos(dataset):
+    out, _ = dataset
+    stats = task_path(out, "object", 1).parent / "action_stats.json"
+    tok = ActionTokenizer.load(stats)
+    demo = load_task_demos(task_path(out, "object", 1), images=False).demos[0]
+    assert tok.encode(demo.actions.astype(np.float32)).shape == demo.actions.shape
+
+
+def test_a_complete_task_is_skipped_on_resume(dataset):
+    out, _ = dataset
+    path = task_path(out, "object", 1)
+    before = path.stat().st_mtime_ns
+    report = generate("object", 2, out, task_ids=[1], camera_size=SIZE)
+    assert report.tasks[1]["skipped"] and path.stat().st_mtime_ns == before
+
+
+def test_damaged_files_are_reported_by_name_and_key(dataset, tmp_path):
+    out, _ = dataset
+    good = task_path(out, "object", 1)
+    truncated = tmp_path / "truncated_demo.hdf5"
+    truncated.write_bytes(good.read_bytes()[:5000])
+    with pytest.raises(DatasetError, match="truncated_demo.hdf5.*truncated or corrupt"):
+        load_task_demos(truncated)
+    missing = tmp_path / "missing_key_demo.hdf5"
+    missing.write_bytes(good.read_bytes())
+    with h5py.File(missing, "a") as f:
+        del f["data/demo_1/obs/ee_states"]
+    with pytest.raises(DatasetError, match="missing_key_demo.hdf5.*data/demo_1/obs/ee_states"):
+        load_task_demos(missing)
+    with pytest.raises(DatasetError, match="no such demo file"):
+        load_task_demos(tmp_path / "absent.hdf5")
+    # a damaged task file is made again, not trusted
+    damaged_out = tmp_path / "redo"
+    path = task_path(damaged_out, "object", 1)
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"not hdf5")
+    report = generate("object", 1, damaged_out, task_ids=[1], camera_size=SIZE)
+    assert not report.tasks[1]["skipped"] and len(load_task_demos(path).demos) == 1
+
+
+def test_cli_generate_and_errors(tmp_path, capsys):
+    assert (
+        main(
+            [
+                "data",
+                "generate",
+                "--suite",
+                "object",
+                "--task",
+                "1",
+                "--demos-per-task",
+                "1",
+                "--out",
+                str(tmp_path),
+                "--size",
+                str(SIZE),
+            ]
+        )
+        == 0
+    )
+    assert "1 demos" in capsys.readouterr().out
+    assert main(["data", "generate", "--suite", "nope", "--out", str(tmp_path)]) == 2
+    assert "nope" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "data",
+                "generate",
+                "--suite",
+                "object",
+                "--demos-per-task",
+                "0",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 2
+    )
