@@ -8,7 +8,15 @@ import pytest
 
 from hiroc import ActionTokenizer
 from hiroc.cli import main
-from hiroc.data import DatasetError, generate, load_task_demos, task_path
+from hiroc.data import (
+    DatasetError,
+    ExecutorDataset,
+    generate,
+    load_task_demos,
+    query_steps,
+    task_path,
+)
+from hiroc.data.planner_data import PlanSample, deduplicate
 from hiroc.sim import World
 
 SIZE = 32  # small frames keep the test quick; the layout is the same at 128
@@ -148,3 +156,64 @@ def test_cli_generate_and_errors(tmp_path, capsys):
         )
         == 2
     )
+
+
+def test_planner_dataset_in_llamafactory_format(dataset, tmp_path):
+    out, _ = dataset
+    assert main(["data", "plan", "--demos", str(out), "--out", str(tmp_path)]) == 0
+    info = json.loads((tmp_path / "dataset_info.json").read_text())
+    assert info["hiroc_plan"]["formatting"] == "sharegpt"
+    records = json.loads((tmp_path / "plan.json").read_text())
+    plan = World("object", 1).spec.subgoals
+    labels = {r["messages"][1]["content"] for r in records}
+    assert labels == set(plan)  # every subgoal boundary is a query step
+    for r in records:
+        user, assistant = r["messages"]
+        assert (user["role"], assistant["role"]) == ("user", "assistant")
+        assert user["content"].count("<image>") == len(r["images"]) == 1
+        assert (tmp_path / r["images"][0]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        k = plan.index(assistant["content"])
+        assert f"Previous subgoal: {plan[k - 1] if k else 'none'}." in user["content"]
+
+
+def test_query_steps_follow_the_cadence_and_the_boundaries():
+    index = np.array([0] * 170 + [1] * 5 + [2] * 200)
+    assert query_steps(index, replan_every=20) == [0, 160, 170, 175, 320]
+
+
+def test_deduplicate_drops_duplicates_and_ambiguous_samples():
+    img = np.zeros((4, 4, 3), np.uint8)
+    other = np.ones((4, 4, 3), np.uint8)
+    samples = [
+        PlanSample(img, "p", "a", "e0"),
+        PlanSample(img, "p", "a", "e1"),  # duplicate
+        PlanSample(other, "p", "a", "e0"),
+        PlanSample(other, "p", "b", "e1"),  # same frame and prompt, other label: ambiguous
+    ]
+    kept, duplicates, ambiguous = deduplicate(samples)
+    assert [s.episode for s in kept] == ["e0"] and duplicates == 1 and ambiguous == 2
+
+
+def test_executor_dataset_chunks_and_masks(dataset):
+    out, _ = dataset
+    files = [task_path(out, "object", 1)]
+    subgoal = ExecutorDataset(files, "subgoal")
+    flat = ExecutorDataset(files, "instruction")
+    demo = load_task_demos(files[0]).demos[0]
+    assert len(subgoal) == len(flat) == sum(d.num_samples for d in subgoal.tasks[0].demos)
+    plan = subgoal.tasks[0].subgoals
+    first = subgoal[0]
+    assert first["text"] == plan[0] and flat[0]["text"] == subgoal.tasks[0].language
+    assert first["actions"].shape == (8, 7) and first["mask"].all()
+    assert np.allclose(first["actions"], demo.actions[:8])
+    assert first["agentview"].shape == (SIZE, SIZE, 3) and first["proprio"].shape == (8,)
+    # the chunk starting just before a subgoal boundary stops at it (subgoal) or not (flat)
+    boundary = int(np.nonzero(np.diff(demo.subgoal_index))[0][0]) + 1
+    s, f = subgoal[boundary - 3], flat[boundary - 3]
+    assert s["mask"].tolist() == [True] * 3 + [False] * 5 and f["mask"].all()
+    assert (s["actions"][3:] == 0).all()
+    # the episode's last step: one action, the rest padded
+    last = subgoal[demo.num_samples - 1]
+    assert last["mask"].sum() == 1 and flat[demo.num_samples - 1]["mask"].sum() == 1
+    with pytest.raises(IndexError):
+        subgoal[len(subgoal)]

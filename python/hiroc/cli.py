@@ -181,6 +181,25 @@ def _cmd_data_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_data_plan(args: argparse.Namespace) -> int:
+    """Build the planner dataset D_plan (LlamaFactory sharegpt format: plan.json,
+    dataset_info.json, images/) from demo files: the agentview frame, the instruction and the
+    previous subgoal -> the next subgoal, at the replanning cadence and every subgoal boundary."""
+    from pathlib import Path
+
+    from hiroc.data import build_planner_dataset
+
+    files = sorted(Path(args.demos).glob("**/*_demo.hdf5"))
+    if not files:
+        raise FileNotFoundError(f"{args.demos}: no *_demo.hdf5 files (run 'hiroc data generate')")
+    counts = build_planner_dataset(files, args.out, args.replan_every)
+    print(
+        f"{counts['samples']} samples from {len(files)} task files in {args.out} "
+        f"({counts['duplicates']} duplicates and {counts['ambiguous']} ambiguous dropped)"
+    )
+    return 0
+
+
 def _cmd_sim_init_states(args: argparse.Namespace) -> int:
     """Regenerate the fixed init states (NUM per task, deterministic in SEED) and write them
     atomically to hiroc/assets/init_states/<suite>.npz. Run after any change to the simulator:
@@ -266,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "data",
-        help="datasets: record expert demos (generate)",
+        help="datasets: record expert demos (generate), build the planner dataset (plan)",
         description="Datasets. Run 'hiroc data COMMAND --help' for one command.",
     )
     data_parser = p
@@ -283,6 +302,17 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--task", type=int, help="only this task id (0..9; default: all ten)")
     q.add_argument("--size", type=int, default=128, help="camera image side (default 128)")
     q.set_defaults(func=_cmd_data_generate)
+    q = data.add_parser(
+        "plan",
+        help="build the planner dataset (LlamaFactory format) from demos",
+        description=_cmd_data_plan.__doc__,
+    )
+    q.add_argument("--demos", required=True, metavar="DIR", help="folder of demo files")
+    q.add_argument("--out", required=True, metavar="DIR", help="where plan.json etc. go")
+    q.add_argument(
+        "--replan-every", type=int, default=20, help="policy calls between queries (default 20)"
+    )
+    q.set_defaults(func=_cmd_data_plan)
 
     p = sub.add_parser(
         "sim",

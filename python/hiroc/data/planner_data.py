@@ -1,0 +1,134 @@
+"""The planner dataset D_plan in LlamaFactory's multimodal (sharegpt) format (REFERENCE.md §5).
+
+    hiroc data plan --demos DIR --out PLAN_DIR [--replan-every 20]
+
+One sample = the agentview frame at a query step + the task instruction and the previous subgoal
+-> the immediate next subgoal (the tracker's label). Query steps are where the planner is asked in
+the loop: the episode start, every `replan_every` policy calls (8-action chunks), and every subgoal
+boundary. Exact duplicates (same frame bytes, prompt and label) are dropped, and so are ambiguous
+ones (the same frame and prompt with different labels). Writes `plan.json`, `dataset_info.json`
+and `images/`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hiroc import _core
+from hiroc.data.demos import DatasetError, TaskDemos, load_task_demos
+from hiroc.utils.io import atomic_write_json
+
+CHUNK = 8  # actions per policy call (OpenVLA-OFT)
+NO_SUBGOAL = "none"
+
+
+def planner_prompt(instruction: str, previous: str | None) -> str:
+    """The user turn the planner sees (one `<image>` tag: the agentview frame)."""
+    return (
+        f"<image>Task: {instruction}. Previous subgoal: {previous or NO_SUBGOAL}. "
+        "What is the next subgoal?"
+    )
+
+
+def query_steps(subgoal_index: np.ndarray, replan_every: int) -> list[int]:
+    """Steps at which the planner is queried: 0, every replan_every * CHUNK steps, and each step
+    where the tracker's subgoal changes."""
+    n = len(subgoal_index)
+    steps = set(range(0, n, replan_every * CHUNK))
+    steps.update(int(t) for t in np.nonzero(np.diff(subgoal_index))[0] + 1)
+    return sorted(steps)
+
+
+@dataclass
+class PlanSample:
+    image: np.ndarray  # (H, W, 3) uint8
+    prompt: str
+    label: str
+    episode: str  # "<task file stem>/demo_<i>", for cross-validation by episode
+
+
+def planner_samples(task: TaskDemos, replan_every: int = 20) -> list[PlanSample]:
+    out = []
+    for i, demo in enumerate(task.demos):
+        for t in query_steps(demo.subgoal_index, replan_every):
+            k = int(demo.subgoal_index[t])
+            previous = task.subgoals[k - 1] if k > 0 else None
+            out.append(
+                PlanSample(
+                    demo.agentview_rgb[t],
+                    planner_prompt(task.language, previous),
+                    task.subgoals[k],
+                    f"{task.path.stem}/demo_{i}",
+                )
+            )
+    return out
+
+
+def deduplicate(samples: list[PlanSample]) -> tuple[list[PlanSample], int, int]:
+    """Drops exact duplicates and every sample of an ambiguous (frame, prompt); returns the kept
+    samples, the duplicate count and the ambiguous count."""
+    groups: dict[tuple[bytes, str], list[PlanSample]] = {}
+    for s in samples:
+        key = (hashlib.sha1(s.image.tobytes()).digest(), s.prompt)
+        groups.setdefault(key, []).append(s)
+    kept, duplicates, ambiguous = [], 0, 0
+    for group in groups.values():
+        if len({s.label for s in group}) > 1:
+            ambiguous += len(group)
+            continue
+        kept.append(group[0])
+        duplicates += len(group) - 1
+    return kept, duplicates, ambiguous
+
+
+def build_planner_dataset(
+    demo_files: list[str | os.PathLike], out_dir: str | os.PathLike, replan_every: int = 20
+) -> dict:
+    """Writes D_plan for the given demo files; returns counts (samples, duplicates, ambiguous)."""
+    if replan_every < 1:
+        raise ValueError(f"replan_every must be >= 1, got {replan_every}")
+    if not demo_files:
+        raise DatasetError("no demo files given")
+    samples: list[PlanSample] = []
+    for path in demo_files:
+        samples += planner_samples(load_task_demos(path), replan_every)
+    kept, duplicates, ambiguous = deduplicate(samples)
+    out = Path(out_dir)
+    (out / "images").mkdir(parents=True, exist_ok=True)
+    records = []
+    for n, s in enumerate(kept):
+        name = f"images/{n:06d}.png"
+        _core.write_png(str(out / name), np.ascontiguousarray(s.image))
+        records.append(
+            {
+                "messages": [
+                    {"role": "user", "content": s.prompt},
+                    {"role": "assistant", "content": s.label},
+                ],
+                "images": [name],
+                "episode": s.episode,
+            }
+        )
+    atomic_write_json(out / "plan.json", records)
+    atomic_write_json(
+        out / "dataset_info.json",
+        {
+            "hiroc_plan": {
+                "file_name": "plan.json",
+                "formatting": "sharegpt",
+                "columns": {"messages": "messages", "images": "images"},
+                "tags": {
+                    "role_tag": "role",
+                    "content_tag": "content",
+                    "user_tag": "user",
+                    "assistant_tag": "assistant",
+                },
+            }
+        },
+    )
+    return {"samples": len(kept), "duplicates": duplicates, "ambiguous": ambiguous}
