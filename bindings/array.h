@@ -4,6 +4,8 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <mutex>
+#include <stdexcept>
 #include <string>
 
 namespace hiroc::bind {
@@ -21,5 +23,17 @@ inline std::string IndexString(int64_t flat, const pybind11::array& like) {
   }
   return "(" + s + ")";
 }
+
+// Holds `busy` for one call made with the GIL released; a second Python thread reaching the same
+// object meanwhile gets a RuntimeError (`what`) instead of corrupting it.
+class BusyGuard {
+ public:
+  BusyGuard(std::mutex& busy, const char* what) : lock_(busy, std::try_to_lock) {
+    if (!lock_.owns_lock()) throw std::runtime_error(what);
+  }
+
+ private:
+  std::unique_lock<std::mutex> lock_;
+};
 
 }  // namespace hiroc::bind

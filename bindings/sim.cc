@@ -72,16 +72,9 @@ struct Env {
   std::mutex busy;
 };
 
-class Guard {
- public:
-  explicit Guard(Env& e) : lock_(e.busy, std::try_to_lock) {
-    if (!lock_.owns_lock()) {
-      throw std::runtime_error("this World is in use by another thread; give each thread its own");
-    }
-  }
-
- private:
-  std::unique_lock<std::mutex> lock_;
+struct Guard : bind::BusyGuard {
+  explicit Guard(Env& e)
+      : BusyGuard(e.busy, "this World is in use by another thread; give each thread its own") {}
 };
 
 // The expert together with the env it drives, so an episode can refuse a mismatched pair (the

@@ -26,16 +26,9 @@ struct Pool {
   std::mutex busy;
 };
 
-class Guard {
- public:
-  explicit Guard(Pool& p) : lock_(p.busy, std::try_to_lock) {
-    if (!lock_.owns_lock()) {
-      throw std::runtime_error("this env pool is in use by another thread; give each its own");
-    }
-  }
-
- private:
-  std::unique_lock<std::mutex> lock_;
+struct Guard : bind::BusyGuard {
+  explicit Guard(Pool& p)
+      : BusyGuard(p.busy, "this env pool is in use by another thread; give each its own") {}
 };
 
 std::string Shape(const std::vector<py::ssize_t>& s) {

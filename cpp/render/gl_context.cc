@@ -28,10 +28,19 @@ Fn Symbol(void* lib, const char* name) {
   return reinterpret_cast<Fn>(p);
 }
 
+// GL_RENDERER of a current context, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)".
+std::string Renderer(const GlContext& ctx) {
+  constexpr unsigned kGlRenderer = 0x1F01;
+  using GetStringFn = const unsigned char* (*)(unsigned);
+  auto get_string = reinterpret_cast<GetStringFn>(ctx.GetProcAddress("glGetString"));
+  const unsigned char* r = get_string ? get_string(kGlRenderer) : nullptr;
+  return r ? reinterpret_cast<const char*>(r) : "?";
+}
+
 // ---- OSMesa (enums from GL/osmesa.h) ----
 constexpr int kOsmesaFormat = 0x22, kOsmesaDepthBits = 0x30, kOsmesaStencilBits = 0x31,
               kOsmesaProfile = 0x33, kOsmesaCoreProfile = 0x34, kOsmesaMajor = 0x36,
-              kOsmesaMinor = 0x37, kGlRgba = 0x1908, kGlUnsignedByte = 0x1401, kGlRenderer = 0x1F01;
+              kOsmesaMinor = 0x37, kGlRgba = 0x1908, kGlUnsignedByte = 0x1401;
 
 class OsmesaContext : public GlContext {
  public:
@@ -67,12 +76,7 @@ class OsmesaContext : public GlContext {
   void* GetProcAddress(const char* name) const override {
     return reinterpret_cast<void*>(get_proc_(name));
   }
-  std::string name() const override {
-    using GetStringFn = const unsigned char* (*)(unsigned);
-    auto get_string = reinterpret_cast<GetStringFn>(GetProcAddress("glGetString"));
-    const unsigned char* r = get_string ? get_string(kGlRenderer) : nullptr;
-    return std::string("osmesa (") + (r ? reinterpret_cast<const char*>(r) : "?") + ")";
-  }
+  std::string name() const override { return "osmesa (" + Renderer(*this) + ")"; }
 
  private:
   using CreateFn = void* (*)(const int*, void*);
@@ -163,12 +167,7 @@ class EglContext : public GlContext {
   void* GetProcAddress(const char* name) const override {
     return reinterpret_cast<void*>(get_proc_(name));
   }
-  std::string name() const override {
-    using GetStringFn = const unsigned char* (*)(unsigned);
-    auto get_string = reinterpret_cast<GetStringFn>(GetProcAddress("glGetString"));
-    const unsigned char* r = get_string ? get_string(kGlRenderer) : nullptr;
-    return std::string("egl (") + (r ? reinterpret_cast<const char*>(r) : "?") + ")";
-  }
+  std::string name() const override { return "egl (" + Renderer(*this) + ")"; }
 
  private:
   using GetProcFn = void (*(*)(const char*))();

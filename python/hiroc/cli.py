@@ -224,6 +224,17 @@ def _cmd_sim_init_states(args: argparse.Namespace) -> int:
     return 0
 
 
+def _command_group(sub, name: str, summary: str, description: str):
+    """A command with subcommands (`hiroc NAME COMMAND`); alone it prints its help and exits 2."""
+    p = sub.add_parser(
+        name,
+        help=summary,
+        description=f"{description} Run 'hiroc {name} COMMAND --help' for one command.",
+    )
+    p.set_defaults(func=lambda _: (p.print_help(sys.stderr), 2)[1])
+    return p.add_subparsers(dest=f"{name}_command", metavar="COMMAND")
+
+
 def build_parser() -> argparse.ArgumentParser:
     import hiroc
 
@@ -283,14 +294,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", type=int, default=128, help="camera image side (default 128)")
     p.set_defaults(func=_cmd_render)
 
-    p = sub.add_parser(
+    data = _command_group(
+        sub,
         "data",
-        help="datasets: record expert demos (generate), build the planner dataset (plan)",
-        description="Datasets. Run 'hiroc data COMMAND --help' for one command.",
+        "datasets: record expert demos (generate), build the planner dataset (plan)",
+        "Datasets.",
     )
-    data_parser = p
-    p.set_defaults(func=lambda _: (data_parser.print_help(sys.stderr), 2)[1])
-    data = p.add_subparsers(dest="data_command", metavar="COMMAND")
     q = data.add_parser(
         "generate",
         help="record scripted-expert demos in LIBERO's HDF5 layout",
@@ -314,14 +323,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     q.set_defaults(func=_cmd_data_plan)
 
-    p = sub.add_parser(
-        "sim",
-        help="simulator maintenance (init-states)",
-        description="Simulator maintenance. Run 'hiroc sim COMMAND --help' for one command.",
+    sim = _command_group(
+        sub, "sim", "simulator maintenance (init-states)", "Simulator maintenance."
     )
-    sim_parser = p
-    p.set_defaults(func=lambda _: (sim_parser.print_help(sys.stderr), 2)[1])
-    sim = p.add_subparsers(dest="sim_command", metavar="COMMAND")
     q = sim.add_parser(
         "init-states",
         help="regenerate the fixed init states of one suite or all four",
