@@ -1,0 +1,167 @@
+"""The built-in planner: a small VLM that writes the next subgoal (the paper's planner, sized for
+a CPU). A conv encoder turns the agentview frame into 8x8 patch tokens; the prompt (instruction and
+previous subgoal) and the subgoal so far are text tokens; one transformer attends over all of it
+with a prefix-LM mask (the image and prompt see each other, the subgoal is written left to right)
+and predicts the subgoal's tokens, trained with token cross-entropy (Eq. 1) and decoded greedily.
+
+    model = PlannerModel(PlannerConfig(), tokenizer.vocab_size)
+    loss = model.loss(images, prompt_ids, label_ids)          # (B, H, W, 3) uint8, token lists
+    texts = model.generate(images, prompts, tokenizer)         # greedy
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from hiroc.models.text import TextTokenizer
+
+
+@dataclass
+class PlannerConfig:
+    d_model: int = 128
+    n_layers: int = 3
+    n_heads: int = 4
+    patch_grid: int = 8  # the image becomes patch_grid^2 tokens
+    max_prompt: int = 64
+    max_label: int = 24
+    dropout: float = 0.0
+
+
+class ImageEncoder(nn.Module):
+    """(B, H, W, 3) uint8 -> (B, grid^2, d) patch tokens: strided convs, then average pooling to
+    the grid, so any image size works."""
+
+    def __init__(self, d: int, grid: int) -> None:
+        super().__init__()
+        self.grid = grid
+        self.net = nn.Sequential(
+            nn.Conv2d(3, 32, 5, stride=2, padding=2),
+            nn.GELU(),
+            nn.Conv2d(32, 64, 3, stride=2, padding=1),
+            nn.GELU(),
+            nn.Conv2d(64, d, 3, stride=2, padding=1),
+            nn.GELU(),
+            nn.Conv2d(d, d, 3, padding=1),
+        )
+        self.pos = nn.Parameter(torch.zeros(grid * grid, d))
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        x = images.permute(0, 3, 1, 2).float() / 127.5 - 1.0
+        x = F.adaptive_avg_pool2d(self.net(x), self.grid)
+        return x.flatten(2).transpose(1, 2) + self.pos
+
+
+class PlannerModel(nn.Module):
+    def __init__(self, config: PlannerConfig, vocab_size: int) -> None:
+        super().__init__()
+        self.config = config
+        d = config.d_model
+        self.image = ImageEncoder(d, config.patch_grid)
+        self.embed = nn.Embedding(vocab_size, d)
+        self.text_pos = nn.Parameter(torch.zeros(config.max_prompt + config.max_label, d))
+        self.segment = nn.Embedding(3, d)  # image, prompt, subgoal
+        layer = nn.TransformerEncoderLayer(
+            d, config.n_heads, 4 * d, config.dropout, batch_first=True, norm_first=True
+        )
+        self.body = nn.TransformerEncoder(layer, config.n_layers, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(d)
+        self.head = nn.Linear(d, vocab_size)
+        nn.init.normal_(self.image.pos, std=0.02)
+        nn.init.normal_(self.text_pos, std=0.02)
+
+    def _hidden(self, images, prompt, prompt_pad, label_in) -> torch.Tensor:
+        b, p, n = prompt.shape[0], prompt.shape[1], label_in.shape[1]
+        img = self.image(images)
+        k = img.shape[1]
+        text = self.embed(torch.cat([prompt, label_in], 1)) + self.text_pos[: p + n]
+        seg = torch.cat(
+            [
+                torch.zeros(k, dtype=torch.long),
+                torch.ones(p, dtype=torch.long),
+                torch.full((n,), 2, dtype=torch.long),
+            ]
+        ).to(images.device)
+        x = torch.cat([img, text], 1) + self.segment(seg)
+        s = k + p + n
+        # prefix-LM: the prefix (image + prompt) attends to itself; the subgoal to the prefix and
+        # to its own earlier tokens
+        mask = torch.zeros(s, s, dtype=torch.bool, device=x.device)
+        mask[: k + p, k + p :] = True
+        mask[k + p :, k + p :] = torch.triu(torch.ones(n, n, dtype=torch.bool), 1)
+        pad = torch.cat(
+            [
+                torch.zeros(b, k, dtype=torch.bool, device=x.device),
+                prompt_pad,
+                torch.zeros(b, n, dtype=torch.bool, device=x.device),
+            ],
+            1,
+        )
+        h = self.body(x, mask=mask, src_key_padding_mask=pad)
+        return self.norm(h[:, k + p :])
+
+    def forward(self, images, prompt, prompt_pad, label_in) -> torch.Tensor:
+        """Logits (B, N, V) of each next subgoal token."""
+        return self.head(self._hidden(images, prompt, prompt_pad, label_in))
+
+    def loss(self, batch: dict) -> torch.Tensor:
+        """Token cross-entropy over the subgoal tokens (Eq. 1), padding ignored."""
+        logits = self(batch["images"], batch["prompt"], batch["prompt_pad"], batch["label_in"])
+        return F.cross_entropy(
+            logits.flatten(0, 1), batch["label_out"].flatten(), ignore_index=-100
+        )
+
+    @torch.no_grad()
+    def generate(self, images: torch.Tensor, prompts: list[str], tok: TextTokenizer) -> list[str]:
+        """Greedy decoding of one subgoal per image."""
+        batch = encode_prompts(prompts, tok, self.config)
+        b = len(prompts)
+        out = torch.full((b, 1), tok.bos_id, dtype=torch.long)
+        done = torch.zeros(b, dtype=torch.bool)
+        for _ in range(self.config.max_label - 1):
+            logits = self(images, batch["prompt"], batch["prompt_pad"], out)[:, -1]
+            nxt = logits.argmax(-1).masked_fill(done, tok.pad_id)
+            out = torch.cat([out, nxt[:, None]], 1)
+            done |= nxt == tok.eos_id
+            if done.all():
+                break
+        texts = []
+        for row in out[:, 1:].tolist():
+            if tok.eos_id in row:
+                row = row[: row.index(tok.eos_id)]
+            texts.append(tok.decode(row))
+        return texts
+
+
+def encode_prompts(prompts: list[str], tok: TextTokenizer, config: PlannerConfig) -> dict:
+    """Right-padded prompt ids (B, P) and their padding mask; too-long prompts raise."""
+    ids = [tok.encode(p.replace("<image>", "")) for p in prompts]
+    longest = max(len(i) for i in ids)
+    if longest > config.max_prompt:
+        raise ValueError(f"a prompt has {longest} tokens; max_prompt is {config.max_prompt}")
+    prompt = torch.full((len(ids), longest), tok.pad_id, dtype=torch.long)
+    for r, i in enumerate(ids):
+        prompt[r, : len(i)] = torch.tensor(i)
+    return {"prompt": prompt, "prompt_pad": prompt == tok.pad_id}
+
+
+def encode_batch(
+    images, prompts: list[str], labels: list[str], tok: TextTokenizer, config: PlannerConfig
+) -> dict:
+    """A training batch: images (B, H, W, 3) uint8 tensor, prompts, and target subgoals (teacher
+    forcing: <bos> label -> label <eos>)."""
+    batch = encode_prompts(prompts, tok, config)
+    seqs = [tok.encode(lbl) for lbl in labels]
+    n = max(len(s) for s in seqs) + 1
+    if n > config.max_label:
+        raise ValueError(f"a subgoal has {n - 1} tokens; max_label is {config.max_label}")
+    label_in = torch.full((len(seqs), n), tok.pad_id, dtype=torch.long)
+    label_out = torch.full((len(seqs), n), -100, dtype=torch.long)
+    for r, s in enumerate(seqs):
+        label_in[r, : len(s) + 1] = torch.tensor([tok.bos_id, *s])
+        label_out[r, : len(s) + 1] = torch.tensor([*s, tok.eos_id])
+    batch.update(images=torch.as_tensor(images), label_in=label_in, label_out=label_out)
+    return batch
