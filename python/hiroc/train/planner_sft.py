@@ -31,11 +31,12 @@ class PlannerSftConfig:
     seed: int = 0
 
 
-def _lr_at(step: int, cfg: PlannerSftConfig) -> float:
-    if step < cfg.warmup:
-        return cfg.lr * (step + 1) / cfg.warmup
-    t = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
-    return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
+def cosine_lr(step: int, lr: float, warmup: int, steps: int) -> float:
+    """Linear warm-up over `warmup` steps, then cosine decay to 0 at `steps`."""
+    if step < warmup:
+        return lr * (step + 1) / warmup
+    t = (step - warmup) / max(1, steps - warmup)
+    return lr * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
 
 
 def train_planner(
@@ -65,7 +66,7 @@ def train_planner(
             cfg.model,
         )
         for group in opt.param_groups:
-            group["lr"] = _lr_at(step, cfg)
+            group["lr"] = cosine_lr(step, cfg.lr, cfg.warmup, cfg.steps)
         loss = model.loss(batch)
         opt.zero_grad(set_to_none=True)
         loss.backward()
