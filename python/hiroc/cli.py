@@ -200,6 +200,63 @@ def _cmd_data_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    """Supervised fine-tuning of a built-in model on demo files: the planner on D_plan (next
+    subgoal, Eq. 1) or the executor on D_exe (8x7 action tokens, Eq. 2; --conditioning subgoal
+    for HiRoC's alignment, instruction for the flat baseline). Checkpoints go to OUT/checkpoint/;
+    run the same command again to resume a killed run."""
+    import dataclasses
+    from pathlib import Path
+
+    from hiroc.data import ExecutorDataset, load_task_demos, planner_samples
+    from hiroc.tokenizer import ActionTokenizer
+    from hiroc.train import train_executor, train_planner
+    from hiroc.train.presets import load_preset
+
+    files = sorted(Path(args.data).glob("**/*_demo.hdf5"))
+    if not files:
+        raise FileNotFoundError(f"{args.data}: no *_demo.hdf5 files (run 'hiroc data generate')")
+    cfg = load_preset(args.config, args.model)
+    if args.steps is not None:
+        cfg = dataclasses.replace(cfg, steps=args.steps)
+    with _progress(cfg.steps, "step") as advance:
+
+        def progress(step: int, loss: float) -> None:
+            advance(1)
+
+        if args.model == "planner":
+            samples = [s for f in files for s in planner_samples(load_task_demos(f))]
+            _, _, losses = train_planner(
+                samples,
+                cfg,
+                run_dir=args.out,
+                checkpoint_every=args.checkpoint_every,
+                progress=progress,
+            )
+        else:
+            stats = sorted({f.parent / "action_stats.json" for f in files})
+            if len(stats) != 1:
+                raise ValueError(f"{args.data}: executor training takes one suite's demos")
+            action_tok = ActionTokenizer.load(stats[0])
+            dataset = ExecutorDataset(files, args.conditioning)
+            _, _, losses = train_executor(
+                dataset,
+                action_tok,
+                cfg,
+                run_dir=args.out,
+                checkpoint_every=args.checkpoint_every,
+                progress=progress,
+            )
+    if not losses:
+        print("nothing to train")
+        return 0
+    print(
+        f"{args.model}: {len(losses)} steps, loss {losses[0]:.3f} -> {losses[-1]:.3f}; "
+        f"checkpoint in {Path(args.out) / 'checkpoint'}"
+    )
+    return 0
+
+
 def _cmd_sim_init_states(args: argparse.Namespace) -> int:
     """Regenerate the fixed init states (NUM per task, deterministic in SEED) and write them
     atomically to hiroc/assets/init_states/<suite>.npz. Run after any change to the simulator:
@@ -322,6 +379,32 @@ def build_parser() -> argparse.ArgumentParser:
         "--replan-every", type=int, default=20, help="policy calls between queries (default 20)"
     )
     q.set_defaults(func=_cmd_data_plan)
+
+    p = sub.add_parser(
+        "train",
+        help="supervised fine-tuning of the built-in planner or executor",
+        description=_cmd_train.__doc__,
+    )
+    p.add_argument("model", choices=("planner", "executor"), help="which model")
+    p.add_argument(
+        "--config", default="tiny", help="tiny, small, paper or a YAML file (default tiny)"
+    )
+    p.add_argument("--data", required=True, metavar="DIR", help="folder of demo files")
+    p.add_argument("--out", required=True, metavar="RUN_DIR", help="checkpoints go here")
+    p.add_argument("--steps", type=int, help="override the preset's step count")
+    p.add_argument(
+        "--conditioning",
+        choices=("subgoal", "instruction"),
+        default="subgoal",
+        help="executor text: the current subgoal (HiRoC) or the instruction (flat)",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=100,
+        help="steps between checkpoints (default 100; always at the end)",
+    )
+    p.set_defaults(func=_cmd_train)
 
     sim = _command_group(
         sub, "sim", "simulator maintenance (init-states)", "Simulator maintenance."

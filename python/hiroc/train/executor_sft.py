@@ -1,12 +1,14 @@
 """Executor SFT on D_exe (subgoal-conditioned for HiRoC's alignment stage, instruction-conditioned
-for the flat baselines): token cross-entropy over the 56 action tokens (Eq. 2), AdamW with
-warm-up and cosine decay, gradient clipping, seeded.
+for the flat baselines): token cross-entropy over the 56 action tokens (Eq. 2), through the shared
+loop (AdamW, warm-up + cosine, clipping, resumable checkpoints).
 
     model, tok, history = train_executor(dataset, action_tokenizer, ExecutorSftConfig(steps=300))
 """
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,7 +18,7 @@ from hiroc.data.executor_data import ExecutorDataset
 from hiroc.models.executor import ExecutorConfig, ExecutorModel, encode_training_batch
 from hiroc.models.text import TextTokenizer
 from hiroc.tokenizer import ActionTokenizer
-from hiroc.train.planner_sft import cosine_lr
+from hiroc.train.loop import fit
 
 
 @dataclass
@@ -36,29 +38,34 @@ def train_executor(
     action_tokenizer: ActionTokenizer,
     cfg: ExecutorSftConfig | None = None,
     tokenizer: TextTokenizer | None = None,
+    run_dir: str | os.PathLike | None = None,
+    checkpoint_every: int = 0,
+    progress: Callable[[int, float], None] | None = None,
 ) -> tuple[ExecutorModel, TextTokenizer, list[float]]:
     cfg = cfg or ExecutorSftConfig()
     if len(dataset) == 0:
         raise ValueError("no executor samples to train on")
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
     tok = tokenizer or TextTokenizer.train()
+    torch.manual_seed(cfg.seed)
     model = ExecutorModel(cfg.model, tok.vocab_size)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    history = []
-    model.train()
-    for step in range(cfg.steps):
+
+    def make_batch(rng: np.random.Generator) -> dict:
         idx = rng.choice(len(dataset), size=min(cfg.batch_size, len(dataset)), replace=False)
-        batch = encode_training_batch(
+        return encode_training_batch(
             [dataset[int(i)] for i in idx], tok, action_tokenizer, cfg.model
         )
-        for group in opt.param_groups:
-            group["lr"] = cosine_lr(step, cfg.lr, cfg.warmup, cfg.steps)
-        loss = model.loss(batch)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-        opt.step()
-        history.append(loss.item())
-    model.eval()
-    return model, tok, history
+
+    losses = fit(
+        model,
+        make_batch,
+        cfg,
+        run_dir,
+        checkpoint_every,
+        progress=progress,
+        extra={
+            "kind": "executor",
+            "tokenizer": tok.to_json(),
+            "conditioning": dataset.conditioning,
+        },
+    )
+    return model, tok, losses

@@ -1,6 +1,5 @@
-"""Planner SFT on D_plan samples: AdamW with warm-up and cosine decay, gradient clipping, token
-cross-entropy (Eq. 1), seeded. The full command-line trainer (presets, checkpoints, logs) builds
-on this loop.
+"""Planner SFT on D_plan samples with token cross-entropy (Eq. 1), through the shared loop
+(AdamW, warm-up + cosine, clipping, resumable checkpoints).
 
     model, tok, history = train_planner(samples, PlannerSftConfig(steps=300))
     accuracy = evaluate_planner(model, tok, held_out)
@@ -8,7 +7,8 @@ on this loop.
 
 from __future__ import annotations
 
-import math
+import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +17,7 @@ import torch
 from hiroc.data.planner_data import PlanSample
 from hiroc.models.planner import PlannerConfig, PlannerModel, encode_batch
 from hiroc.models.text import TextTokenizer
+from hiroc.train.loop import fit
 
 
 @dataclass
@@ -31,50 +32,44 @@ class PlannerSftConfig:
     seed: int = 0
 
 
-def cosine_lr(step: int, lr: float, warmup: int, steps: int) -> float:
-    """Linear warm-up over `warmup` steps, then cosine decay to 0 at `steps`."""
-    if step < warmup:
-        return lr * (step + 1) / warmup
-    t = (step - warmup) / max(1, steps - warmup)
-    return lr * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
-
-
 def train_planner(
     samples: list[PlanSample],
     cfg: PlannerSftConfig | None = None,
     tokenizer: TextTokenizer | None = None,
+    run_dir: str | os.PathLike | None = None,
+    checkpoint_every: int = 0,
+    progress: Callable[[int, float], None] | None = None,
 ) -> tuple[PlannerModel, TextTokenizer, list[float]]:
-    """Trains a planner from scratch on `samples`; returns it, its tokenizer and the losses."""
+    """Trains a planner on `samples` (resuming from `run_dir`'s checkpoint if there is one);
+    returns it, its tokenizer and every step's loss."""
     cfg = cfg or PlannerSftConfig()
     if not samples:
         raise ValueError("no planner samples to train on")
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
     tok = tokenizer or TextTokenizer.train()
+    torch.manual_seed(cfg.seed)
     model = PlannerModel(cfg.model, tok.vocab_size)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     images = np.stack([s.image for s in samples])
-    history = []
-    model.train()
-    for step in range(cfg.steps):
+
+    def make_batch(rng: np.random.Generator) -> dict:
         idx = rng.choice(len(samples), size=min(cfg.batch_size, len(samples)), replace=False)
-        batch = encode_batch(
+        return encode_batch(
             images[idx],
             [samples[i].prompt for i in idx],
             [samples[i].label for i in idx],
             tok,
             cfg.model,
         )
-        for group in opt.param_groups:
-            group["lr"] = cosine_lr(step, cfg.lr, cfg.warmup, cfg.steps)
-        loss = model.loss(batch)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-        opt.step()
-        history.append(loss.item())
-    model.eval()
-    return model, tok, history
+
+    losses = fit(
+        model,
+        make_batch,
+        cfg,
+        run_dir,
+        checkpoint_every,
+        progress=progress,
+        extra={"kind": "planner", "tokenizer": tok.to_json()},
+    )
+    return model, tok, losses
 
 
 def evaluate_planner(

@@ -1,0 +1,11 @@
+# small: the CPU experiments (tens of minutes per model on a 2-core CPU)
+planner:
+  model: {d_model: 128, n_layers: 3, n_heads: 4}
+  steps: 2000
+  batch_size: 64
+  lr: 1.0e-3
+executor:
+  model: {d_model: 128, n_layers: 3, n_heads: 4}
+  steps: 4000
+  batch_size: 64
+  lr: 5.0e-4

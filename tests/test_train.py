@@ -1,0 +1,92 @@
+"""Training runs: presets, checkpoints written whole, and a killed run that resumes exactly."""
+
+import numpy as np
+import pytest
+import torch
+
+from hiroc.cli import main
+from hiroc.data import generate, load_task_demos, planner_samples, task_path
+from hiroc.models.planner import PlannerConfig
+from hiroc.train import PlannerSftConfig, train_planner
+from hiroc.train.loop import load_checkpoint
+from hiroc.train.presets import PRESETS, load_preset
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train")
+    generate("spatial", 1, out, task_ids=[0], camera_size=32)
+    return out
+
+
+def test_presets_load_and_reject_typos(tmp_path):
+    for name in PRESETS:
+        for kind in ("planner", "executor"):
+            cfg = load_preset(name, kind)
+            assert cfg.steps > 0 and cfg.model.d_model > 0
+    assert (
+        load_preset("tiny", "planner").model.d_model < load_preset("paper", "planner").model.d_model
+    )
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("planner:\n  stepz: 3\n")
+    with pytest.raises(ValueError, match="unknown keys.*stepz"):
+        load_preset(str(bad), "planner")
+    with pytest.raises(FileNotFoundError, match="huge"):
+        load_preset("huge", "planner")
+
+
+def test_a_killed_run_resumes_exactly(demos, tmp_path):
+    samples = planner_samples(load_task_demos(task_path(demos, "spatial", 0)), replan_every=2)
+    cfg = PlannerSftConfig(
+        model=PlannerConfig(d_model=32, n_layers=1, n_heads=2), steps=12, warmup=3
+    )
+    whole, tok, whole_losses = train_planner(samples, cfg, run_dir=tmp_path / "whole")
+
+    def kill_at_step_9(step, loss):
+        if step == 9:
+            raise KeyboardInterrupt
+
+    run = tmp_path / "killed"
+    with pytest.raises(KeyboardInterrupt):
+        train_planner(samples, cfg, tok, run_dir=run, checkpoint_every=4, progress=kill_at_step_9)
+    state = load_checkpoint(run)
+    assert state["step"] == 8 and state["kind"] == "planner"
+    assert state["config"]["model"]["d_model"] == 32
+    resumed, _, losses = train_planner(samples, cfg, tok, run_dir=run, checkpoint_every=4)
+    assert losses == whole_losses
+    for a, b in zip(whole.state_dict().values(), resumed.state_dict().values()):
+        assert torch.equal(a, b)
+    assert not list(tmp_path.glob("*/.checkpoint*"))  # no temp folders left
+
+
+def test_cli_trains_both_models(demos, tmp_path, capsys):
+    assert (
+        main(
+            ["train", "planner", "--data", str(demos), "--out", str(tmp_path / "p"), "--steps", "3"]
+        )
+        == 0
+    )
+    assert "planner: 3 steps" in capsys.readouterr().out
+    assert (
+        main(
+            [
+                "train",
+                "executor",
+                "--data",
+                str(demos),
+                "--out",
+                str(tmp_path / "e"),
+                "--steps",
+                "3",
+                "--conditioning",
+                "instruction",
+            ]
+        )
+        == 0
+    )
+    assert load_checkpoint(tmp_path / "e")["conditioning"] == "instruction"
+    assert (
+        main(["train", "planner", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "x")])
+        == 2
+    )
+    assert np.isfinite(load_checkpoint(tmp_path / "p")["losses"]).all()
