@@ -93,10 +93,29 @@ Eigen::Vector3f Vec3(const std::vector<double>& v, const char* what) {
                          static_cast<float>(v[2]));
 }
 
+std::vector<double> List(const Eigen::Vector3f& v) { return {v.x(), v.y(), v.z()}; }
+
+// The unperturbed look, in set_perturbation's terms: the Python side starts from it.
+py::dict DefaultLook() {
+  const render::SceneLook look;
+  py::dict d;
+  d["ambient"] = List(look.ambient);
+  d["light_dir"] = List(look.light_dir);
+  d["light_color"] = List(look.light_color);
+  d["backdrop"] = std::vector<int>{static_cast<int>(look.table), static_cast<int>(look.wall),
+                                   static_cast<int>(look.floor)};
+  d["table_color"] = List(look.table_color);
+  d["wall_color"] = List(look.wall_color);
+  d["floor_color"] = List(look.floor_color);
+  d["agentview_fovy"] = look.agentview_fovy_deg;
+  return d;
+}
+
 }  // namespace
 
 void InitVec(py::module_& m) {
   m.attr("PROPRIO_SIZE") = vec::kProprioSize;
+  m.attr("DEFAULT_SCENE_LOOK") = DefaultLook();
   py::class_<Pool>(m, "EnvPool")
       .def(py::init([](const std::vector<tasks::TaskSpec>& specs, bool render, int height,
                        int width, const std::vector<std::string>& cameras,

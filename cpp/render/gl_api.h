@@ -12,12 +12,12 @@
 namespace hiroc::render {
 
 #define HIROC_GL_FUNCTIONS(X)                                                               \
-  X(PFNGLGETERRORPROC, GetError) X(PFNGLGETSTRINGPROC, GetString)                           \
-  X(PFNGLGETINTEGERVPROC, GetIntegerv) X(PFNGLENABLEPROC, Enable)                           \
-  X(PFNGLDISABLEPROC, Disable) X(PFNGLVIEWPORTPROC, Viewport) X(PFNGLSCISSORPROC, Scissor)  \
+  X(PFNGLGETERRORPROC, GetError)                           \
+  X(PFNGLENABLEPROC, Enable)                           \
+  X(PFNGLVIEWPORTPROC, Viewport)  \
   X(PFNGLCLEARBUFFERFVPROC, ClearBufferfv) X(PFNGLCLEARBUFFERIVPROC, ClearBufferiv)         \
   X(PFNGLDRAWELEMENTSPROC, DrawElements) X(PFNGLREADPIXELSPROC, ReadPixels)                     \
-  X(PFNGLPIXELSTOREIPROC, PixelStorei) X(PFNGLFINISHPROC, Finish)                           \
+  X(PFNGLPIXELSTOREIPROC, PixelStorei)                           \
   X(PFNGLGENBUFFERSPROC, GenBuffers) X(PFNGLDELETEBUFFERSPROC, DeleteBuffers)               \
   X(PFNGLBINDBUFFERPROC, BindBuffer) X(PFNGLBUFFERDATAPROC, BufferData)                     \
   X(PFNGLBUFFERSUBDATAPROC, BufferSubData) X(PFNGLGENVERTEXARRAYSPROC, GenVertexArrays)     \
@@ -33,7 +33,7 @@ namespace hiroc::render {
   X(PFNGLLINKPROGRAMPROC, LinkProgram) X(PFNGLGETPROGRAMIVPROC, GetProgramiv)               \
   X(PFNGLGETPROGRAMINFOLOGPROC, GetProgramInfoLog) X(PFNGLDELETEPROGRAMPROC, DeleteProgram) \
   X(PFNGLUSEPROGRAMPROC, UseProgram) X(PFNGLGETUNIFORMLOCATIONPROC, GetUniformLocation)     \
-  X(PFNGLUNIFORM1IPROC, Uniform1i) X(PFNGLUNIFORM3IPROC, Uniform3i) X(PFNGLUNIFORM1FPROC, Uniform1f)                         \
+  X(PFNGLUNIFORM1IPROC, Uniform1i) X(PFNGLUNIFORM3IPROC, Uniform3i)                         \
   X(PFNGLUNIFORM3FVPROC, Uniform3fv) X(PFNGLUNIFORMMATRIX4FVPROC, UniformMatrix4fv)         \
   X(PFNGLGENTEXTURESPROC, GenTextures) X(PFNGLDELETETEXTURESPROC, DeleteTextures)           \
   X(PFNGLBINDTEXTUREPROC, BindTexture) X(PFNGLTEXBUFFERPROC, TexBuffer)                     \

@@ -180,7 +180,7 @@ void EnvPool::RenderRows(const std::vector<int>& ids, uint8_t* rgb, const StepBu
   std::vector<const tasks::TaskEnv*> envs;
   std::vector<render::SceneLook> looks;
   for (int i : ids) {
-    envs.push_back(envs_[i].get()->env.get());
+    envs.push_back(envs_[i]->env.get());
     looks.push_back(envs_[i]->perturbation.look);
   }
   // a subset renders into scratch rows, then goes to its rows of the output

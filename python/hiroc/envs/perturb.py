@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hiroc import _core
+
 FAMILIES = ("camera", "robot_init", "language", "light", "background", "sensor_noise", "layout")
 SENSOR_NOISES = ("motion_blur", "gaussian_blur", "zoom_blur", "fog", "glass_blur")
 DEFAULT_LEVEL = 3
@@ -100,15 +102,8 @@ def core_arguments(perturbations: list[Perturbation], seed: int, table_z: float)
     """Arguments of `_core.EnvPool.set_perturbation` for one env (defaults: no change)."""
     rng = np.random.default_rng(seed)
     args = dict(
-        ambient=[0.38] * 3,
-        light_dir=[0.3, 0.25, 1.0],
-        light_color=[0.75, 0.75, 0.72],
-        backdrop=[0, 3, 2],
-        table_color=[0.62, 0.46, 0.30],
-        wall_color=[0.72, 0.70, 0.66],
-        floor_color=[0.45, 0.43, 0.40],
+        **_core.DEFAULT_SCENE_LOOK,  # the renderer's own defaults (cpp/render/scene_renderer.h)
         agentview_offset=np.eye(4),
-        agentview_fovy=45.0,
         noise="",
         noise_level=1,
         robot_init_std=0.0,

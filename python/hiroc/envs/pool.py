@@ -171,11 +171,14 @@ class EnvPool:
         seeds = self._per_env(seed, ids, "seed", offset=True)
         states = self._per_env(init_state, ids, "init_state", offset=False)
         buffers = self._buffers()
-        self._pool.reset(ids, states, seeds, buffers)
         if env_ids is None:
+            self._pool.reset(ids, states, seeds, buffers)
             self._needs_reset = False
         else:
-            self._pool.observe(buffers)  # every row, not just the reset ones
+            # reset without images, then observe every row (the others are returned too)
+            images = {k: None for k in ("rgb", "depth", "seg")}
+            self._pool.reset(ids, states, seeds, {**buffers, **images})
+            self._pool.observe(buffers)
         return self._observation(buffers), self._info(buffers)
 
     def step(

@@ -134,19 +134,13 @@ class ExecutorModel(nn.Module):
 
 
 def encode_inputs(obs: dict, texts: list[str], tok: TextTokenizer, config: ExecutorConfig) -> dict:
-    ids = [tok.encode(t) for t in texts]
-    longest = max(len(i) for i in ids)
-    if longest > config.max_text:
-        raise ValueError(f"a text has {longest} tokens; max_text is {config.max_text}")
-    text = torch.full((len(ids), longest), tok.pad_id, dtype=torch.long)
-    for r, i in enumerate(ids):
-        text[r, : len(i)] = torch.tensor(i)
+    text, pad = tok.encode_padded(texts, config.max_text, "a text (max_text)")
     return {
         "agentview": torch.as_tensor(np.asarray(obs["agentview"])),
         "eye_in_hand": torch.as_tensor(np.asarray(obs["eye_in_hand"])),
         "proprio": torch.as_tensor(np.asarray(obs["proprio"], np.float32)),
         "text": text,
-        "text_pad": text == tok.pad_id,
+        "text_pad": pad,
     }
 
 

@@ -138,14 +138,10 @@ class PlannerModel(nn.Module):
 
 def encode_prompts(prompts: list[str], tok: TextTokenizer, config: PlannerConfig) -> dict:
     """Right-padded prompt ids (B, P) and their padding mask; too-long prompts raise."""
-    ids = [tok.encode(p.replace("<image>", "")) for p in prompts]
-    longest = max(len(i) for i in ids)
-    if longest > config.max_prompt:
-        raise ValueError(f"a prompt has {longest} tokens; max_prompt is {config.max_prompt}")
-    prompt = torch.full((len(ids), longest), tok.pad_id, dtype=torch.long)
-    for r, i in enumerate(ids):
-        prompt[r, : len(i)] = torch.tensor(i)
-    return {"prompt": prompt, "prompt_pad": prompt == tok.pad_id}
+    prompt, pad = tok.encode_padded(
+        [p.replace("<image>", "") for p in prompts], config.max_prompt, "a prompt (max_prompt)"
+    )
+    return {"prompt": prompt, "prompt_pad": pad}
 
 
 def encode_batch(

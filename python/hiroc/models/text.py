@@ -73,6 +73,20 @@ class TextTokenizer:
     def encode(self, text: str) -> list[int]:
         return self._tok.encode(text).ids
 
+    def encode_padded(self, texts: list[str], max_len: int, what: str = "a text"):
+        """Right-padded ids (B, longest) int64 and their padding mask; a text over `max_len`
+        tokens raises ValueError."""
+        import torch
+
+        ids = [self.encode(t) for t in texts]
+        longest = max(len(i) for i in ids)
+        if longest > max_len:
+            raise ValueError(f"{what} has {longest} tokens; the model takes at most {max_len}")
+        out = torch.full((len(ids), longest), self.pad_id, dtype=torch.long)
+        for r, i in enumerate(ids):
+            out[r, : len(i)] = torch.tensor(i)
+        return out, out == self.pad_id
+
     def decode(self, ids: list[int]) -> str:
         ids = [i for i in ids if i not in (self.pad_id, self.bos_id, self.eos_id)]
         return self._tok.decode(ids)

@@ -18,19 +18,12 @@ from hiroc.data.executor_data import ExecutorDataset
 from hiroc.models.executor import ExecutorConfig, ExecutorModel, encode_training_batch
 from hiroc.models.text import TextTokenizer
 from hiroc.tokenizer import ActionTokenizer
-from hiroc.train.loop import fit
+from hiroc.train.loop import SftConfig, fit
 
 
 @dataclass
-class ExecutorSftConfig:
+class ExecutorSftConfig(SftConfig):
     model: ExecutorConfig = field(default_factory=ExecutorConfig)
-    steps: int = 300
-    batch_size: int = 32
-    lr: float = 1e-3
-    weight_decay: float = 0.01
-    warmup: int = 20
-    grad_clip: float = 1.0
-    seed: int = 0
 
 
 def train_executor(

@@ -14,12 +14,25 @@ import math
 import os
 import shutil
 from collections.abc import Callable
-from dataclasses import asdict, is_dataclass
+from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+
+@dataclass
+class SftConfig:
+    """The optimisation settings every SFT run has; each model's config adds its `model`."""
+
+    steps: int = 300
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 0.01
+    warmup: int = 20
+    grad_clip: float = 1.0
+    seed: int = 0
 
 
 def cosine_lr(step: int, lr: float, warmup: int, steps: int) -> float:
@@ -83,14 +96,14 @@ def load_checkpoint(run_dir: str | os.PathLike) -> dict | None:
 def fit(
     model: torch.nn.Module,
     make_batch: Callable[[np.random.Generator], dict],
-    cfg: Any,
+    cfg: SftConfig,
     run_dir: str | os.PathLike | None = None,
     checkpoint_every: int = 0,
     extra: dict | None = None,
     progress: Callable[[int, float], None] | None = None,
 ) -> list[float]:
-    """Trains `model` for cfg.steps (cfg has lr, weight_decay, warmup, grad_clip, seed, steps),
-    resuming from `run_dir`'s checkpoint when there is one; returns every step's loss."""
+    """Trains `model` for cfg.steps, resuming from `run_dir`'s checkpoint when there is one;
+    returns every step's loss."""
     torch.manual_seed(cfg.seed)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     losses: list[float] = []

@@ -17,19 +17,12 @@ import torch
 from hiroc.data.planner_data import PlanSample
 from hiroc.models.planner import PlannerConfig, PlannerModel, encode_batch
 from hiroc.models.text import TextTokenizer
-from hiroc.train.loop import fit
+from hiroc.train.loop import SftConfig, fit
 
 
 @dataclass
-class PlannerSftConfig:
+class PlannerSftConfig(SftConfig):
     model: PlannerConfig = field(default_factory=PlannerConfig)
-    steps: int = 300
-    batch_size: int = 32
-    lr: float = 1e-3
-    weight_decay: float = 0.01
-    warmup: int = 20
-    grad_clip: float = 1.0
-    seed: int = 0
 
 
 def train_planner(
