@@ -6,6 +6,7 @@
 #include <cmath>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -227,9 +228,14 @@ void InitVec(py::module_& m) {
           py::arg("ids"), py::arg("init_index"), py::arg("seeds"), py::arg("buffers"))
       .def(
           "step",
-          [](Pool& p, CArray<double> actions, const py::dict& buffers) {
+          [](Pool& p, CArray<double> actions, const py::dict& buffers,
+             std::optional<CArray<uint8_t>> active) {
             Guard g(p);
             const py::ssize_t n = p.pool.num_envs();
+            if (active && (active->ndim() != 1 || active->shape(0) != n)) {
+              throw py::value_error("active must have shape (" + std::to_string(n) + ",)");
+            }
+            const uint8_t* mask = active ? active->data() : nullptr;
             if (actions.ndim() != 2 || actions.shape(0) != n || actions.shape(1) != 7) {
               throw py::value_error("actions must have shape (" + std::to_string(n) +
                                     ", 7), got " +
@@ -237,7 +243,7 @@ void InitVec(py::module_& m) {
             }
             const double* a = actions.data();
             for (py::ssize_t k = 0; k < n * 7; ++k) {
-              if (!std::isfinite(a[k])) {
+              if ((mask == nullptr || mask[k / 7]) && !std::isfinite(a[k])) {
                 throw py::value_error("action of env " + std::to_string(k / 7) + " has " +
                                       (std::isnan(a[k]) ? "NaN" : "inf") + " at index " +
                                       std::to_string(k % 7) + "; every value must be finite");
@@ -245,9 +251,9 @@ void InitVec(py::module_& m) {
             }
             const vec::StepBuffers out = Buffers(p.pool, buffers);
             py::gil_scoped_release release;
-            p.pool.Step(a, out);
+            p.pool.Step(a, out, mask);
           },
-          py::arg("actions").noconvert(), py::arg("buffers"))
+          py::arg("actions").noconvert(), py::arg("buffers"), py::arg("active") = py::none())
       .def(
           "observe",
           [](Pool& p, const py::dict& buffers) {

@@ -173,7 +173,9 @@ def test_planner_dataset_in_llamafactory_format(dataset, tmp_path):
         assert user["content"].count("<image>") == len(r["images"]) == 1
         assert (tmp_path / r["images"][0]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         k = plan.index(assistant["content"])
-        assert f"Previous subgoal: {plan[k - 1] if k else 'none'}." in user["content"]
+        # the previous query's answer: this subgoal mid-segment, the one before at a boundary
+        previous = {plan[k - 1] if k else "none", plan[k]}
+        assert any(f"Previous subgoal: {p}." in user["content"] for p in previous)
 
 
 def test_query_steps_follow_the_cadence_and_the_boundaries():

@@ -261,11 +261,12 @@ void EnvPool::Reset(const std::vector<int>& ids, const std::vector<int>& init_in
   RenderRows(ids, out.rgb, out);
 }
 
-void EnvPool::Step(const double* actions, const StepBuffers& out) {
+void EnvPool::Step(const double* actions, const StepBuffers& out, const uint8_t* active) {
   const int n = num_envs();
+  const auto is_active = [active](int i) { return active == nullptr || active[i] != 0; };
   if (config_.auto_reset == AutoReset::kDisabled) {
     for (int i = 0; i < n; ++i) {
-      if (envs_[i]->needs_reset) {
+      if (is_active(i) && envs_[i]->needs_reset) {
         throw std::runtime_error("env " + std::to_string(i) +
                                  " has finished its episode (or was never reset); reset it "
                                  "before stepping (auto-reset is off)");
@@ -277,6 +278,7 @@ void EnvPool::Step(const double* actions, const StepBuffers& out) {
   std::vector<std::string> errors(n);
   ParallelFor(n, 1, [&](int64_t, int64_t b, int64_t e) {
     for (int64_t i = b; i < e; ++i) {
+      if (!is_active(static_cast<int>(i))) continue;
       Slot& s = *envs_[i];
       try {
         if (s.needs_reset) {
@@ -295,9 +297,11 @@ void EnvPool::Step(const double* actions, const StepBuffers& out) {
     if (!e.empty()) throw std::runtime_error(e);
   }
   for (int i = 0; i < n; ++i) WriteState(i, results[i], reset[i], out);
-  std::vector<int> all(n);
-  for (int i = 0; i < n; ++i) all[i] = i;
-  RenderRows(all, out.rgb, out);
+  std::vector<int> stepped;
+  for (int i = 0; i < n; ++i) {
+    if (is_active(i)) stepped.push_back(i);
+  }
+  RenderRows(stepped, out.rgb, out);
   if (config_.auto_reset != AutoReset::kSameStep) {
     if (out.reset_mask) std::memcpy(out.reset_mask, reset.data(), n);
     return;
@@ -305,7 +309,7 @@ void EnvPool::Step(const double* actions, const StepBuffers& out) {
   // SAME_STEP: keep the final observation, reset at once and observe the new episode
   std::vector<int> done;
   for (int i = 0; i < n; ++i) {
-    if (envs_[i]->needs_reset) done.push_back(i);
+    if (is_active(i) && envs_[i]->needs_reset) done.push_back(i);
   }
   const int cams = static_cast<int>(config_.cameras.size());
   const size_t per_env = static_cast<size_t>(cams) * config_.height * config_.width * 3;

@@ -79,8 +79,10 @@ class EnvPool {
   // seed >= 0 reseeds the env's generator first. Writes the observations of those rows only.
   void Reset(const std::vector<int>& ids, const std::vector<int>& init_index,
              const std::vector<int64_t>& seeds, const StepBuffers& out);
-  // One control step of every env; actions (N, 7) finite (checked by the caller).
-  void Step(const double* actions, const StepBuffers& out);
+  // One control step of every env; actions (N, 7) finite (checked by the caller) where active.
+  // `active` (N,) or nullptr (all): inactive envs are neither stepped nor rendered; their image
+  // rows are left as they were and their other outputs describe the unchanged state.
+  void Step(const double* actions, const StepBuffers& out, const uint8_t* active = nullptr);
   // Puts env i in a full TaskEnv state (a replay); it continues from there.
   void SetState(int i, const std::vector<double>& state);
   // Renders the current observations of every env (no stepping).

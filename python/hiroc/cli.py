@@ -51,12 +51,13 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
 
 
 @contextmanager
-def _progress(total: int, unit: str) -> Iterator[Callable[[int], None]]:
+def _progress(total: int, unit: str, show: bool = True) -> Iterator[Callable[[int], None]]:
     """A tqdm bar on stderr (shown on a terminal) whose update is safe from worker threads."""
     from tqdm import tqdm
 
     lock = threading.Lock()
-    with tqdm(total=total, unit=unit, disable=None, file=sys.stderr, dynamic_ncols=True) as bar:
+    disable = None if show else True
+    with tqdm(total=total, unit=unit, disable=disable, file=sys.stderr, dynamic_ncols=True) as bar:
 
         def update(n: int) -> None:
             with lock:
@@ -257,6 +258,70 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextmanager
+def _distributed(device: str) -> Iterator[tuple[int, int]]:
+    """(rank, world size): under torchrun (WORLD_SIZE > 1) the process group is set up here
+    (gloo on CPU, NCCL on CUDA) and torn down after."""
+    import os
+
+    import torch.distributed as dist
+
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world == 1 or dist.is_initialized():
+        yield (dist.get_rank(), dist.get_world_size()) if dist.is_initialized() else (0, 1)
+        return
+    dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+    try:
+        yield dist.get_rank(), world
+    finally:
+        dist.destroy_process_group()
+
+
+def _cmd_rl(args: argparse.Namespace) -> int:
+    """Hierarchical GRPO post-training of an SFT'd executor with the frozen planner in the loop:
+    groups of G envs share a task and init state, the planner rewrites each env's subgoal every
+    replan_every policy calls, the executor samples 8-action chunks, and the variant's advantage
+    (hiroc: w_t A_task + w_s A_sub) drives PPO-clip updates. Variants: hiroc, loss-sum, no-local,
+    no-global, no-planner (flat GRPO on the instruction), no-align (RL from the flat executor),
+    tgrpo. A checkpoint is written every epoch to OUT/checkpoint/ (metrics in
+    OUT/metrics.jsonl, TensorBoard in OUT/tb/); run the same command again to resume. Under
+    torchrun every rank runs its own env pool and seed, and DDP averages the gradients."""
+    import dataclasses
+
+    from hiroc.rl.trainer import train_rl
+    from hiroc.train.presets import load_preset
+    from hiroc.train.trained import load_executor, load_planner
+
+    cfg = load_preset(args.config, "rl")
+    overrides = {
+        k: v for k in ("variant", "epochs", "num_envs") if (v := getattr(args, k)) is not None
+    }
+    cfg = dataclasses.replace(cfg, **overrides)
+    if cfg.uses_planner and not args.planner:
+        raise ValueError(f"variant {cfg.variant!r} needs --planner RUN_DIR")
+    executor = load_executor(args.executor)
+    planner = load_planner(args.planner) if cfg.uses_planner else None
+    with _distributed(args.device) as (rank, world):
+        with _progress(cfg.epochs, "epoch", show=rank == 0) as advance:
+
+            def progress(epoch: int, row: dict) -> None:
+                advance(1)
+
+            history = train_rl(
+                args.suite, executor, planner, cfg, args.out, progress, device=args.device
+            )
+    if rank == 0 and history:
+        last = history[-1]
+        evals = [h["eval/success"] for h in history if "eval/success" in h]
+        tail = f", eval success {100 * evals[-1]:.1f}%" if evals else ""
+        print(
+            f"{cfg.variant}: {len(history)} epochs on {world} rank(s), {last['env_steps']} env "
+            f"steps, rollout success {100 * last['rollout/success']:.1f}%{tail}; "
+            f"checkpoint in {args.out}/checkpoint"
+        )
+    return 0
+
+
 def _cmd_sim_init_states(args: argparse.Namespace) -> int:
     """Regenerate the fixed init states (NUM per task, deterministic in SEED) and write them
     atomically to hiroc/assets/init_states/<suite>.npz. Run after any change to the simulator:
@@ -405,6 +470,26 @@ def build_parser() -> argparse.ArgumentParser:
         help="steps between checkpoints (default 100; always at the end)",
     )
     p.set_defaults(func=_cmd_train)
+
+    from hiroc.rl.config import VARIANTS
+
+    p = sub.add_parser(
+        "rl",
+        help="hierarchical GRPO post-training of the executor (planner frozen, in the loop)",
+        description=_cmd_rl.__doc__,
+    )
+    p.add_argument("--suite", required=True, help="spatial, object, goal or long")
+    p.add_argument(
+        "--config", default="tiny", help="tiny, small, paper or a YAML file (default tiny)"
+    )
+    p.add_argument("--executor", required=True, metavar="RUN_DIR", help="the SFT'd executor")
+    p.add_argument("--planner", metavar="RUN_DIR", help="the SFT'd planner (not for no-planner)")
+    p.add_argument("--out", required=True, metavar="RUN_DIR", help="checkpoints and logs go here")
+    p.add_argument("--variant", choices=VARIANTS, help="override the preset's variant")
+    p.add_argument("--epochs", type=int, help="override the preset's epoch count")
+    p.add_argument("--num-envs", type=int, help="envs per rank (a multiple of the group size)")
+    p.add_argument("--device", default="cpu", help="torch device of the executor (default cpu)")
+    p.set_defaults(func=_cmd_rl)
 
     sim = _command_group(
         sub, "sim", "simulator maintenance (init-states)", "Simulator maintenance."

@@ -171,12 +171,15 @@ class ActionTokenizer:
     # persistence ----------------------------------------------------------------------------
     def save(self, path: str | os.PathLike, name: str = "actions") -> Path:
         """Write OpenVLA-style statistics JSON `{name: {"action": {...}, ...}}`, atomically."""
-        entry = {
+        return atomic_write_json(path, {name: self.to_dict()})
+
+    def to_dict(self) -> dict:
+        """One named entry of the statistics file (what a checkpoint embeds)."""
+        return {
             "action": self.stats.to_dict(),
             "num_transitions": int(self.stats.num_transitions),
             "tokenizer": {"num_bins": NUM_BINS, "vocab_end": self.vocab_end},
         }
-        return atomic_write_json(path, {name: entry})
 
     @classmethod
     def load(cls, path: str | os.PathLike, name: str | None = None) -> ActionTokenizer:
@@ -190,13 +193,17 @@ class ActionTokenizer:
             name = next(iter(data))
         if name not in data:
             raise ValueError(f"{path}: no statistics named '{name}' (has {sorted(data)})")
-        entry = data[name]
+        return cls.from_dict(data[name], f"{path}: '{name}'")
+
+    @classmethod
+    def from_dict(cls, entry: Any, where: str = "statistics") -> ActionTokenizer:
+        """The inverse of `to_dict`; errors name `where`."""
         action = entry.get("action") if isinstance(entry, dict) else None
         if not isinstance(action, dict):
-            raise ValueError(f"{path}: '{name}' has no 'action' statistics")
+            raise ValueError(f"{where} has no 'action' statistics")
         for key in (*_STAT_KEYS, "mask"):
             if key not in action:
-                raise ValueError(f"{path}: '{name}.action' is missing key '{key}'")
+                raise ValueError(f"{where}.action is missing key '{key}'")
         try:
             stats = ActionStats(
                 **{k: action[k] for k in _STAT_KEYS},
@@ -204,7 +211,7 @@ class ActionTokenizer:
                 num_transitions=int(entry.get("num_transitions", 0)),
             )
         except (TypeError, ValueError) as e:
-            raise ValueError(f"{path}: '{name}.action': {e}") from e
+            raise ValueError(f"{where}.action: {e}") from e
         vocab_end = int(entry.get("tokenizer", {}).get("vocab_end", NUM_BINS))
         return cls(stats, vocab_end)
 

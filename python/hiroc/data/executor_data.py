@@ -35,6 +35,11 @@ class ExecutorDataset:
         lengths = [d.num_samples for _, d in self._demos]
         self._starts = np.concatenate([[0], np.cumsum(lengths)]).astype(int)
 
+    @property
+    def image_size(self) -> int:
+        """Height (= width) of the camera frames."""
+        return int(self._demos[0][1].agentview_rgb.shape[1]) if self._demos else 0
+
     def __len__(self) -> int:
         return int(self._starts[-1])
 

@@ -53,11 +53,14 @@ class PlanSample:
 
 
 def planner_samples(task: TaskDemos, replan_every: int = 20) -> list[PlanSample]:
+    """One sample per query step. "Previous subgoal" is what the planner said at its previous
+    query, as in a rollout: the same subgoal while its segment lasts, the one before at a
+    boundary. So the text alone does not give the answer; the frame shows whether it is done."""
     out = []
     for i, demo in enumerate(task.demos):
+        previous = None
         for t in query_steps(demo.subgoal_index, replan_every):
             k = int(demo.subgoal_index[t])
-            previous = task.subgoals[k - 1] if k > 0 else None
             out.append(
                 PlanSample(
                     demo.agentview_rgb[t],
@@ -66,6 +69,7 @@ def planner_samples(task: TaskDemos, replan_every: int = 20) -> list[PlanSample]
                     f"{task.path.stem}/demo_{i}",
                 )
             )
+            previous = task.subgoals[k]
     return out
 
 

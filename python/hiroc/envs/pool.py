@@ -106,35 +106,57 @@ class EnvPool:
         self.cameras = tuple(cameras) if render else ()
         self.depth, self.segmentation = depth and render, segmentation and render
         self.autoreset = autoreset
-        self.specs = [get_task(self.suite, t) for t in self.task_ids]  # raises for a bad id
         self.perturbations: list[Perturbation] = parse_perturbations(perturbations)
-        core_specs = [_core.load_task(str(BDDL_ROOT), self.suite, t) for t in self.task_ids]
-        layout = next((p for p in self.perturbations if p.family == "layout"), None)
-        if layout is not None:
-            # LIBERO-Plus layout: distractors join the scene, so the fixed init states (which
-            # lack them) no longer fit: those envs sample fresh init states from their seeds
-            count = (layout.level + 1) // 2
-            core_specs = [
-                _core.with_distractors(s, count, perturbation_seed * 100003 + i)
-                for i, s in enumerate(core_specs)
-            ]
+        self.perturbation_seed = perturbation_seed
+        self._layout = next((p for p in self.perturbations if p.family == "layout"), None)
+        self._language = next((p for p in self.perturbations if p.family == "language"), None)
+        self.specs = [get_task(self.suite, t) for t in self.task_ids]  # raises for a bad id
+        core_specs = [self._core_spec(i, t) for i, t in enumerate(self.task_ids)]
         self._pool = _core.EnvPool(
             core_specs, render, self.height, self.width, list(self.cameras), gl_backend, autoreset
         )
-        if layout is None:
-            for i, t in enumerate(self.task_ids):
-                self._pool.set_init_states(i, load_init_states(self.suite, t))
-        self.instructions = [s.language for s in self.specs]
-        language = next((p for p in self.perturbations if p.family == "language"), None)
-        if language is not None:
-            self.instructions = [paraphrase(s.language, language.level) for s in self.specs]
-        if self.perturbations:
-            for i in range(self.num_envs):
-                args = core_arguments(
-                    self.perturbations, perturbation_seed * 100003 + i, self._pool.table_z(i)
-                )
-                self._pool.set_perturbation(i, **args)
+        self.instructions = [""] * len(self.task_ids)
+        for i in range(self.num_envs):
+            self._configure(i)
         self._needs_reset = True
+
+    def set_tasks(self, task_ids: Sequence[int]) -> None:
+        """Gives env i task task_ids[i] (the perturbations stay); every env must be reset after."""
+        ids = [int(t) for t in task_ids]
+        if len(ids) != self.num_envs:
+            raise ValueError(f"{len(ids)} task ids for {self.num_envs} envs")
+        specs = [get_task(self.suite, t) for t in ids]  # raises for a bad id, before any change
+        for i, t in enumerate(ids):
+            if t != self.task_ids[i]:
+                self.task_ids[i], self.specs[i] = t, specs[i]
+                self._pool.replace_task(i, self._core_spec(i, t))
+                self._configure(i)
+        self._needs_reset = True
+
+    def _core_spec(self, i: int, task_id: int):
+        spec = _core.load_task(str(BDDL_ROOT), self.suite, task_id)
+        if self._layout is not None:
+            # LIBERO-Plus layout: distractors join the scene, so the fixed init states (which
+            # lack them) no longer fit: those envs sample fresh init states from their seeds
+            count = (self._layout.level + 1) // 2
+            spec = _core.with_distractors(spec, count, self.perturbation_seed * 100003 + i)
+        return spec
+
+    def _configure(self, i: int) -> None:
+        """Env i's init states, instruction and perturbation, after its task is set."""
+        spec = self.specs[i]
+        if self._layout is None:
+            self._pool.set_init_states(i, load_init_states(self.suite, self.task_ids[i]))
+        self.instructions[i] = (
+            spec.language
+            if self._language is None
+            else paraphrase(spec.language, self._language.level)
+        )
+        if self.perturbations:
+            args = core_arguments(
+                self.perturbations, self.perturbation_seed * 100003 + i, self._pool.table_z(i)
+            )
+            self._pool.set_perturbation(i, **args)
 
     # ---- properties ----
     @property
@@ -182,9 +204,11 @@ class EnvPool:
         return self._observation(buffers), self._info(buffers)
 
     def step(
-        self, actions: Any
+        self, actions: Any, active: Any = None
     ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """actions: (num_envs, 7) floats in [-1, 1] (clipped by the controller)."""
+        """actions: (num_envs, 7) floats in [-1, 1] (clipped by the controller). `active`
+        (num_envs,) bool, optional: only those envs step and render (a rollout whose episodes
+        end at different times); the others keep their state and get zero images."""
         if self._needs_reset:
             raise RuntimeError("call reset() before the first step")
         a = np.asarray(actions)
@@ -192,8 +216,13 @@ class EnvPool:
             raise TypeError(f"actions must be a float array, got dtype {a.dtype}")
         if a.shape != (self.num_envs, 7):
             raise ValueError(f"actions must have shape ({self.num_envs}, 7), got {a.shape}")
-        buffers = self._buffers(step=True)
-        self._pool.step(np.ascontiguousarray(a, dtype=np.float64), buffers)
+        mask = None
+        if active is not None:
+            mask = np.ascontiguousarray(active, dtype=np.uint8)
+            if mask.shape != (self.num_envs,):
+                raise ValueError(f"active must have shape ({self.num_envs},), got {mask.shape}")
+        buffers = self._buffers(step=True, zero_images=mask is not None)
+        self._pool.step(np.ascontiguousarray(a, dtype=np.float64), buffers, mask)
         obs = self._observation(buffers)
         info = self._info(buffers)
         info["reset"] = buffers["reset_mask"].astype(bool)
@@ -238,7 +267,7 @@ class EnvPool:
             raise ValueError(f"{name} must be < 2**62, got {value}")
         return values
 
-    def _buffers(self, step: bool = False) -> dict[str, np.ndarray]:
+    def _buffers(self, step: bool = False, zero_images: bool = False) -> dict[str, np.ndarray]:
         n, c, h, w = self.num_envs, len(self.cameras), self.height, self.width
         b = dict(
             proprio=np.zeros((n, 8), np.float32),
@@ -252,11 +281,12 @@ class EnvPool:
             episode_step=np.zeros(n, np.int32),
         )
         if c:
-            b["rgb"] = np.empty((n, c, h, w, 3), np.uint8)
+            alloc = np.zeros if zero_images else np.empty
+            b["rgb"] = alloc((n, c, h, w, 3), np.uint8)
             if self.depth:
-                b["depth"] = np.empty((n, c, h, w), np.float32)
+                b["depth"] = alloc((n, c, h, w), np.float32)
             if self.segmentation:
-                b["seg"] = np.empty((n, c, h, w), np.int32)
+                b["seg"] = alloc((n, c, h, w), np.int32)
         if step:
             b["reset_mask"] = np.zeros(n, np.uint8)
             if self.autoreset == "same_step":

@@ -113,8 +113,12 @@ class ExecutorModel(nn.Module):
     ) -> dict[str, np.ndarray]:
         """obs: agentview / eye_in_hand (B, H, W, 3) uint8, proprio (B, 8); returns action
         tokens (the tokenizer's ids), their log-probs and the continuous actions, (B, 8, 7)."""
-        batch = encode_inputs(obs, texts, text_tokenizer, self.config)
-        logits = self(batch) / temperature
+        device = self.head.weight.device
+        batch = {
+            k: v.to(device)
+            for k, v in encode_inputs(obs, texts, text_tokenizer, self.config).items()
+        }
+        logits = (self(batch) / temperature).float().cpu()
         if greedy:
             bins = logits.argmax(-1)
         else:

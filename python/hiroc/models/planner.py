@@ -117,7 +117,7 @@ class PlannerModel(nn.Module):
     @torch.no_grad()
     def generate(self, images: torch.Tensor, prompts: list[str], tok: TextTokenizer) -> list[str]:
         """Greedy decoding of one subgoal per image."""
-        batch = encode_prompts(prompts, tok, self.config)
+        batch = encode_prompts(prompts, tok, self.config, truncate=True)
         b = len(prompts)
         out = torch.full((b, 1), tok.bos_id, dtype=torch.long)
         done = torch.zeros(b, dtype=torch.bool)
@@ -136,10 +136,16 @@ class PlannerModel(nn.Module):
         return texts
 
 
-def encode_prompts(prompts: list[str], tok: TextTokenizer, config: PlannerConfig) -> dict:
-    """Right-padded prompt ids (B, P) and their padding mask; too-long prompts raise."""
+def encode_prompts(
+    prompts: list[str], tok: TextTokenizer, config: PlannerConfig, truncate: bool = False
+) -> dict:
+    """Right-padded prompt ids (B, P) and their padding mask; too-long prompts raise (training)
+    or are cut (`truncate`: in the loop, where the previous subgoal is the planner's own text)."""
     prompt, pad = tok.encode_padded(
-        [p.replace("<image>", "") for p in prompts], config.max_prompt, "a prompt (max_prompt)"
+        [p.replace("<image>", "") for p in prompts],
+        config.max_prompt,
+        "a prompt (max_prompt)",
+        truncate,
     )
     return {"prompt": prompt, "prompt_pad": pad}
 

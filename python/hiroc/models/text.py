@@ -73,12 +73,16 @@ class TextTokenizer:
     def encode(self, text: str) -> list[int]:
         return self._tok.encode(text).ids
 
-    def encode_padded(self, texts: list[str], max_len: int, what: str = "a text"):
+    def encode_padded(
+        self, texts: list[str], max_len: int, what: str = "a text", truncate: bool = False
+    ):
         """Right-padded ids (B, longest) int64 and their padding mask; a text over `max_len`
-        tokens raises ValueError."""
+        tokens raises ValueError, or with `truncate` keeps its first max_len tokens."""
         import torch
 
         ids = [self.encode(t) for t in texts]
+        if truncate:
+            ids = [i[:max_len] for i in ids]
         longest = max(len(i) for i in ids)
         if longest > max_len:
             raise ValueError(f"{what} has {longest} tokens; the model takes at most {max_len}")

@@ -103,3 +103,23 @@ def hierarchical_advantages(
     if not per_group:
         w_t, w_s = float(w_t[0]), float(w_s[0])
     return HierarchicalAdvantages(a_task, a_sub, w_t, w_s, combined)
+
+
+def step_group_advantages(
+    step_rewards: np.ndarray, mask: np.ndarray, group_size: int, eps: float = 1e-6
+) -> np.ndarray:
+    """TGRPO's step-level advantage: each call's reward (N, C) standardized over the group's
+    trajectories still running at that call (population std); fewer than two running, or all
+    equal: 0. Masked entries are 0."""
+    r = np.asarray(step_rewards, np.float64)
+    m = np.asarray(mask, bool)
+    if r.shape != m.shape or r.ndim != 2:
+        raise ValueError(f"step_rewards {r.shape} and mask {m.shape} must be the same (N, C)")
+    _check_groups(r.shape[0], group_size, eps)
+    g = r.reshape(-1, group_size, r.shape[1])
+    gm = m.reshape(g.shape)
+    count = gm.sum(1, keepdims=True)
+    mean = (g * gm).sum(1, keepdims=True) / np.maximum(count, 1)
+    std = np.sqrt((((g - mean) * gm) ** 2).sum(1, keepdims=True) / np.maximum(count, 1))
+    adv = np.where(gm & (count > 1) & (std > 0), (g - mean) / (std + eps), 0.0)
+    return adv.reshape(r.shape)

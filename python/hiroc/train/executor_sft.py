@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
@@ -59,6 +59,9 @@ def train_executor(
             "kind": "executor",
             "tokenizer": tok.to_json(),
             "conditioning": dataset.conditioning,
+            "action_stats": action_tokenizer.to_dict(),
+            "image_size": dataset.image_size,
+            "executor_model": asdict(cfg.model),
         },
     )
     return model, tok, losses

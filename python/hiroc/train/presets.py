@@ -10,6 +10,7 @@ import yaml
 
 from hiroc.models.executor import ExecutorConfig
 from hiroc.models.planner import PlannerConfig
+from hiroc.rl.config import RlConfig
 from hiroc.train.executor_sft import ExecutorSftConfig
 from hiroc.train.planner_sft import PlannerSftConfig
 
@@ -25,10 +26,10 @@ def _build(cls, values: dict, where: str):
     return cls(**values)
 
 
-def load_preset(name_or_path: str, kind: str) -> PlannerSftConfig | ExecutorSftConfig:
-    """The `kind` ("planner" or "executor") section of a preset name or YAML path."""
-    if kind not in ("planner", "executor"):
-        raise ValueError(f"kind must be planner or executor, got {kind!r}")
+def load_preset(name_or_path: str, kind: str) -> PlannerSftConfig | ExecutorSftConfig | RlConfig:
+    """The `kind` ("planner", "executor" or "rl") section of a preset name or YAML path."""
+    if kind not in ("planner", "executor", "rl"):
+        raise ValueError(f"kind must be planner, executor or rl, got {kind!r}")
     path = PRESET_DIR / f"{name_or_path}.yaml" if name_or_path in PRESETS else Path(name_or_path)
     if not path.is_file():
         raise FileNotFoundError(
@@ -41,6 +42,8 @@ def load_preset(name_or_path: str, kind: str) -> PlannerSftConfig | ExecutorSftC
     if kind not in doc:
         raise ValueError(f"{path}: no '{kind}' section")
     section = dict(doc[kind])
+    if kind == "rl":
+        return _build(RlConfig, section, f"{path}: rl")
     model_cls, sft_cls = (
         (PlannerConfig, PlannerSftConfig)
         if kind == "planner"

@@ -10,3 +10,13 @@ executor:
   steps: 50000
   batch_size: 128
   lr: 3.0e-4
+rl:
+  # the paper's Appendix: group 8, 64 envs per worker, lr 2e-5, replanning every 20 calls
+  epochs: 200
+  num_envs: 64
+  group_size: 8
+  replan_every: 20
+  lr: 2.0e-5
+  minibatches: 4
+  eval_every: 10
+  eval_trials: 50

@@ -9,3 +9,12 @@ executor:
   steps: 4000
   batch_size: 64
   lr: 5.0e-4
+rl:
+  epochs: 40
+  num_envs: 32
+  group_size: 8
+  replan_every: 4
+  lr: 5.0e-5
+  minibatches: 4
+  eval_every: 5
+  eval_trials: 5

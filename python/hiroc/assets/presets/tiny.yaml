@@ -9,3 +9,12 @@ executor:
   steps: 400
   batch_size: 32
   lr: 1.0e-3
+rl:
+  # a few short epochs: enough to see the loop run end to end, not to move success much
+  epochs: 4
+  num_envs: 16
+  group_size: 8
+  replan_every: 4  # shorter than the paper's 20: CPU episodes are 27-65 calls long
+  lr: 1.0e-4
+  minibatches: 2
+  eval_every: 0

@@ -1,0 +1,206 @@
+"""K-fold cross-validation of the planner by episode, the paper's Table 2: text similarity and
+overall similarity across short, medium and long episodes, and "mix" for all of them.
+
+    samples = sum((planner_samples(t) for t in tasks), [])
+    result = cross_validate_planner(samples, episode_lengths(tasks), PlannerSftConfig(), folds=5)
+    print(format_table(result))
+
+Folds split episodes, not samples: an episode's frames are near-duplicates of each other, so a
+sample split would test on frames the planner has all but seen. Each fold trains a fresh planner
+on the other folds (the same tokenizer for all) and decodes every held-out query greedily.
+
+Per held-out episode: text similarity = the mean similarity of its predicted and labelled next
+subgoals; exact accuracy = the share of its predictions that are exactly right; plan accuracy =
+1 if all of them are, else 0 (the whole plan was followed). A bucket reports each metric's mean
+over its episodes, so a long episode with many queries weighs as much as a short one.
+
+Buckets are by episode length in env steps: short <= cuts[0] < medium <= cuts[1] < long, the
+cuts being the tertiles of all episodes' lengths (so ties can make the buckets uneven).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from difflib import SequenceMatcher
+
+import numpy as np
+import torch
+
+from hiroc.data.demos import TaskDemos
+from hiroc.data.planner_data import PlanSample
+from hiroc.models.planner import PlannerModel
+from hiroc.models.text import TextTokenizer
+from hiroc.train.planner_sft import PlannerSftConfig, train_planner
+
+BUCKETS = ("short", "medium", "long", "mix")
+METRICS = ("text_similarity", "exact_accuracy", "plan_accuracy")
+
+
+def _normalize(text: str) -> str:
+    return " ".join(text.lower().split())
+
+
+def text_similarity(a: str, b: str) -> float:
+    """difflib's ratio in [0, 1] of the lower-cased, whitespace-normalized texts; 1.0 when they
+    are equal (even both empty). Credits a near miss ("lift the bowl" for "lift the black bowl")
+    that exact match scores 0."""
+    a, b = _normalize(a), _normalize(b)
+    if a == b:
+        return 1.0
+    return SequenceMatcher(None, a, b).ratio()
+
+
+def episode_lengths(task_demos_list: Iterable[TaskDemos]) -> dict[str, int]:
+    """Episode key (as `planner_samples` writes it) -> its length in env steps."""
+    out: dict[str, int] = {}
+    for task in task_demos_list:
+        for i, demo in enumerate(task.demos):
+            key = f"{task.path.stem}/demo_{i}"
+            if key in out:
+                # planner_samples would merge the two files' episodes under one key
+                raise ValueError(
+                    f"episode {key!r} twice: two task files are named {task.path.name}"
+                )
+            out[key] = demo.num_samples
+    return out
+
+
+def episode_folds(episodes: Iterable[str], folds: int, seed: int = 0) -> list[list[str]]:
+    """The distinct episodes in `folds` folds of near-equal size, by a seeded shuffle of their
+    sorted names (so the split does not depend on the samples' order)."""
+    distinct = sorted(set(episodes))
+    if folds < 2:
+        raise ValueError(f"cross-validation needs folds >= 2, got {folds}")
+    if len(distinct) < folds:
+        raise ValueError(
+            f"{len(distinct)} episodes cannot fill {folds} folds: "
+            "record more demos or ask for fewer folds"
+        )
+    order = np.random.default_rng(seed).permutation(len(distinct))
+    return [sorted(distinct[j] for j in order[k::folds]) for k in range(folds)]
+
+
+def length_cuts(lengths: Iterable[int]) -> tuple[float, float]:
+    """The tertiles of the episode lengths: short <= a < medium <= b < long."""
+    a, b = np.quantile(np.asarray(list(lengths), float), [1 / 3, 2 / 3])
+    return float(a), float(b)
+
+
+def length_bucket(length: int, cuts: tuple[float, float]) -> str:
+    return "short" if length <= cuts[0] else "medium" if length <= cuts[1] else "long"
+
+
+def predict(
+    model: PlannerModel, tok: TextTokenizer, samples: list[PlanSample], batch_size: int = 64
+) -> list[str]:
+    """Greedy next-subgoal predictions for `samples`, in order."""
+    out: list[str] = []
+    for first in range(0, len(samples), batch_size):
+        chunk = samples[first : first + batch_size]
+        images = torch.as_tensor(np.stack([s.image for s in chunk]))
+        out += model.generate(images, [s.prompt for s in chunk], tok)
+    return out
+
+
+def _episode_scores(samples: list[PlanSample], predictions: list[str]) -> dict[str, dict]:
+    grouped: dict[str, list[tuple[str, str]]] = {}
+    for s, p in zip(samples, predictions):
+        grouped.setdefault(s.episode, []).append((p, s.label))
+    scores = {}
+    for episode, pairs in grouped.items():
+        exact = [p == label for p, label in pairs]
+        scores[episode] = {
+            "text_similarity": float(np.mean([text_similarity(p, lb) for p, lb in pairs])),
+            "exact_accuracy": float(np.mean(exact)),
+            "plan_accuracy": float(all(exact)),
+            "queries": len(pairs),
+        }
+    return scores
+
+
+def _mean_scores(scores: list[dict]) -> dict:
+    """Each metric's mean over episodes; None (JSON null) for an empty bucket."""
+    out: dict = {"episodes": len(scores)}
+    for m in METRICS:
+        out[m] = float(np.mean([s[m] for s in scores])) if scores else None
+    return out
+
+
+def cross_validate_planner(
+    samples: list[PlanSample],
+    episode_lengths: dict[str, int],
+    cfg: PlannerSftConfig,
+    folds: int = 5,
+    seed: int = 0,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> dict:
+    """`folds`-fold cross-validation by episode (see the module docstring); `progress` gets
+    (fold, step, loss) for every training step. Returns a JSON-able dict: folds, episodes, cuts,
+    buckets (short / medium / long / mix: episodes and the three metrics) and per_fold."""
+    if not samples:
+        raise ValueError("no planner samples to cross-validate")
+    split = episode_folds((s.episode for s in samples), folds, seed)
+    episodes = [e for fold in split for e in fold]
+    missing = sorted(set(episodes) - set(episode_lengths))
+    if missing:
+        raise ValueError(f"no length for {len(missing)} episodes, e.g. {missing[0]!r}")
+    cuts = length_cuts(episode_lengths[e] for e in episodes)
+    tok = TextTokenizer.train()
+    scores: dict[str, dict] = {}
+    per_fold = []
+    for k, held_out in enumerate(split):
+        test_set = set(held_out)
+        train = [s for s in samples if s.episode not in test_set]
+        test = [s for s in samples if s.episode in test_set]
+
+        def report(step: int, loss: float, k: int = k) -> None:
+            if progress:
+                progress(k, step, loss)
+
+        model, _, losses = train_planner(train, cfg, tok, progress=report)
+        fold_scores = _episode_scores(test, predict(model, tok, test))
+        scores.update(fold_scores)
+        per_fold.append(
+            {
+                "fold": k,
+                "test_episodes": held_out,
+                "train_samples": len(train),
+                "test_samples": len(test),
+                "final_loss": losses[-1] if losses else None,
+                **_mean_scores(list(fold_scores.values())),
+            }
+        )
+    by_bucket: dict[str, list[dict]] = {b: [] for b in BUCKETS}
+    for e in episodes:
+        by_bucket[length_bucket(episode_lengths[e], cuts)].append(scores[e])
+        by_bucket["mix"].append(scores[e])
+    return {
+        "folds": folds,
+        "episodes": len(episodes),
+        "cuts": list(cuts),
+        "buckets": {b: _mean_scores(v) for b, v in by_bucket.items()},
+        "per_fold": per_fold,
+    }
+
+
+def format_table(result: dict) -> str:
+    """`result`'s buckets as a markdown table, metrics in percent ("-" for an empty bucket)."""
+    a, b = result["cuts"]
+
+    def pct(x: float | None) -> str:
+        return "-" if x is None else f"{100 * x:.1f}"
+
+    lines = [
+        f"{result['folds']}-fold cross-validation, {result['episodes']} episodes "
+        f"(short <= {a:.1f} < medium <= {b:.1f} < long, env steps)",
+        "",
+        "| length | episodes | text similarity | next-subgoal accuracy | whole-plan accuracy |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name in BUCKETS:
+        row = result["buckets"][name]
+        lines.append(
+            f"| {name} | {row['episodes']} | {pct(row['text_similarity'])} | "
+            f"{pct(row['exact_accuracy'])} | {pct(row['plan_accuracy'])} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,62 @@
+"""Trained built-in models loaded back from a run folder (`hiroc train ...` or `hiroc rl` wrote
+it): the checkpoint carries the model config, the text tokenizer, and for the executor the action
+statistics and its conditioning, so a folder alone is enough to run the model.
+
+    planner = load_planner("runs/planner")        # .model, .tokenizer, .image_size
+    executor = load_executor("runs/executor")     # .model, .tokenizer, .action_tokenizer, ...
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+from hiroc.models.executor import ExecutorConfig, ExecutorModel
+from hiroc.models.planner import PlannerConfig, PlannerModel
+from hiroc.models.text import TextTokenizer
+from hiroc.tokenizer import ActionTokenizer
+from hiroc.train.loop import load_checkpoint
+
+
+@dataclass
+class TrainedPlanner:
+    model: PlannerModel
+    tokenizer: TextTokenizer
+    image_size: int
+
+
+@dataclass
+class TrainedExecutor:
+    model: ExecutorModel
+    tokenizer: TextTokenizer
+    action_tokenizer: ActionTokenizer
+    conditioning: str  # "subgoal" (HiRoC) or "instruction" (flat)
+    image_size: int
+
+
+def _state(run_dir: str | os.PathLike, kind: str) -> dict:
+    state = load_checkpoint(run_dir)
+    if state is None:
+        raise FileNotFoundError(f"{run_dir}: no checkpoint/ (train a {kind} there first)")
+    if state.get("kind") != kind:
+        raise ValueError(f"{run_dir}: holds a {state.get('kind')!r} checkpoint, not a {kind}")
+    return state
+
+
+def load_planner(run_dir: str | os.PathLike) -> TrainedPlanner:
+    state = _state(run_dir, "planner")
+    tok = TextTokenizer.from_json(state["tokenizer"])
+    model = PlannerModel(PlannerConfig(**state["config"]["model"]), tok.vocab_size)
+    model.load_state_dict(state["model"])
+    return TrainedPlanner(model.eval(), tok, int(state["image_size"]))
+
+
+def load_executor(run_dir: str | os.PathLike) -> TrainedExecutor:
+    state = _state(run_dir, "executor")
+    tok = TextTokenizer.from_json(state["tokenizer"])
+    model = ExecutorModel(ExecutorConfig(**state["executor_model"]), tok.vocab_size)
+    model.load_state_dict(state["model"])
+    action_tok = ActionTokenizer.from_dict(state["action_stats"], f"{run_dir}: action_stats")
+    return TrainedExecutor(
+        model.eval(), tok, action_tok, state["conditioning"], int(state["image_size"])
+    )

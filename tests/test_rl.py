@@ -1,0 +1,304 @@
+"""Hierarchical GRPO: rollouts with the planner in the loop, each variant's advantage against
+the paper's formulas, dynamic sampling, the update, checkpoints that resume exactly, the CLI, and
+two gloo ranks that take the same step as one process."""
+
+import dataclasses
+import json
+import os
+import socket
+
+import numpy as np
+import pytest
+import torch
+import torch.multiprocessing as mp
+
+from hiroc.cli import main
+from hiroc.data import ExecutorDataset, generate, load_task_demos, planner_samples, task_path
+from hiroc.models.executor import ExecutorConfig, encode_inputs
+from hiroc.models.planner import PlannerConfig
+from hiroc.rl.config import VARIANTS, RlConfig
+from hiroc.rl.credit import kept_groups, variant_advantages
+from hiroc.rl.rollout import Rollout, RolloutWorker
+from hiroc.rl.trainer import _update, epoch_groups, evaluate, train_rl
+from hiroc.tokenizer import ActionTokenizer
+from hiroc.train import ExecutorSftConfig, PlannerSftConfig, train_executor, train_planner
+from hiroc.train.loop import load_checkpoint
+from hiroc.train.presets import load_preset
+from hiroc.train.trained import load_executor, load_planner
+
+SMALL = dict(d_model=32, n_layers=1, n_heads=2)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """A planner, a subgoal executor and a flat executor, briefly trained on 32px demos."""
+    root = tmp_path_factory.mktemp("rl")
+    data = root / "data"
+    generate("spatial", 1, data, task_ids=[0, 1], camera_size=32)
+    files = [task_path(data, "spatial", t) for t in (0, 1)]
+    samples = [s for f in files for s in planner_samples(load_task_demos(f), replan_every=2)]
+    train_planner(
+        samples,
+        PlannerSftConfig(model=PlannerConfig(**SMALL), steps=2),
+        run_dir=root / "planner",
+    )
+    action_tok = ActionTokenizer.load(files[0].parent / "action_stats.json")
+    for cond in ("subgoal", "instruction"):
+        train_executor(
+            ExecutorDataset(files, cond),
+            action_tok,
+            ExecutorSftConfig(model=ExecutorConfig(**SMALL), steps=2),
+            run_dir=root / cond,
+        )
+    return root
+
+
+def _cfg(**kw) -> RlConfig:
+    base = dict(
+        task_ids=[0, 1], epochs=2, num_envs=4, group_size=2, replan_every=2, max_steps=26,
+        num_noop=2, minibatches=2, eval_every=0, dynamic_sampling="off", lr=1e-3,
+    )  # fmt: skip
+    return RlConfig(**{**base, **kw})
+
+
+def test_rollout_records_the_paper_quantities(runs):
+    ex, pl = load_executor(runs / "subgoal"), load_planner(runs / "planner")
+    worker = RolloutWorker("spatial", ex, pl, _cfg())
+    r = worker.collect([0, 0, 1, 1], [3, 3, 5, 5], seed=7)
+    calls = worker.max_calls()
+    assert calls == 3  # (26 - 2 no-ops) / 8
+    assert r.bins.shape == (4, calls, 8, 7) and r.agentview.shape == (4, calls, 32, 32, 3)
+    assert r.call_mask[:, 0].all() and (r.calls == r.call_mask.sum(1)).all()
+    assert ((r.steps <= 26) & (r.steps > 2)).all()
+    assert ((r.subgoal_score >= 0) & (r.subgoal_score <= 1)).all()
+    assert (r.num_subgoals >= 1).all()  # the planner issued at least one subgoal
+    assert all(t for row, m in zip(r.texts, r.call_mask) for t, ok in zip(row, m) if ok)
+    assert set(r.timings) == {"env", "planner", "executor"}
+    # the recorded log-probs are the policy's, recomputed on the recorded inputs
+    i, c = np.nonzero(r.call_mask)
+    batch = encode_inputs(
+        {"agentview": r.agentview[i, c], "eye_in_hand": r.eye_in_hand[i, c],
+         "proprio": r.proprio[i, c]},
+        [r.texts[a][b] for a, b in zip(i, c)], ex.tokenizer, ex.model.config,
+    )  # fmt: skip
+    logp = ex.model.log_prob(batch, torch.as_tensor(r.bins[i, c]), temperature=1.6)
+    np.testing.assert_allclose(
+        logp.detach().numpy(), r.log_probs[i, c].reshape(len(i), 56), atol=1e-4
+    )
+    # same seed, same rollout; another seed samples other actions
+    again = worker.collect([0, 0, 1, 1], [3, 3, 5, 5], seed=7)
+    assert np.array_equal(again.bins, r.bins) and np.array_equal(again.steps, r.steps)
+    other = worker.collect([0, 0, 1, 1], [3, 3, 5, 5], seed=8)
+    assert not np.array_equal(other.bins, r.bins)
+
+
+def test_a_short_batch_and_greedy_evaluation(runs):
+    ex = load_executor(runs / "instruction")
+    worker = RolloutWorker("spatial", ex, None, _cfg(variant="no-planner"))
+    r = worker.collect([1], [0], greedy=True, record=False)
+    assert r.num_trajectories == 1 and r.bins is None
+    assert r.texts[0][0] == worker.pool.instructions[0]  # no planner: the instruction
+    res = evaluate(worker, [0, 1], trials=3)
+    assert {t: v["trials"] for t, v in res.items()} == {0: 3, 1: 3}
+    assert evaluate(worker, [0, 1], trials=3) == res  # greedy: deterministic
+
+
+def _rollout(success, score, k, calls, group_size, c=3) -> Rollout:
+    n = len(success)
+    mask = np.arange(c)[None] < np.asarray(calls)[:, None]
+    progress = np.zeros((n, c), np.float32)
+    progress[:, 0] = np.asarray(score) * 2
+    return Rollout(
+        task_ids=np.zeros(n, int), init_states=np.zeros(n, int),
+        success=np.asarray(success, bool), subgoal_score=np.asarray(score, float),
+        num_subgoals=np.asarray(k, float), calls=np.asarray(calls), steps=np.asarray(calls) * 8,
+        call_mask=mask, call_progress=progress, texts=[[""] * c] * n,
+    )  # fmt: skip
+
+
+def _std(x):
+    g = np.asarray(x, float).reshape(-1, 2)
+    return ((g - g.mean(1, keepdims=True)) / (g.std(1, keepdims=True) + 1e-6)).ravel()
+
+
+def test_each_variant_uses_its_advantage():
+    r = _rollout([1, 0, 0, 0], [1.0, 0.5, 0.25, 0.75], [4, 3, 2, 3], [2, 3, 3, 3], 2)
+    task, sub = _std(r.success), _std(r.subgoal_score)
+    k, length = r.num_subgoals.mean(), r.calls.mean()
+    w_t, w_s = (k + length) / length, k / (k + length)
+    expect = {
+        "hiroc": [w_t * task + w_s * sub],
+        "no-align": [w_t * task + w_s * sub],
+        "loss-sum": [task, sub],
+        "no-local": [task],
+        "no-planner": [task],
+        "no-global": [sub],
+    }
+    for variant, terms in expect.items():
+        got, stats = variant_advantages(r, _cfg(variant=variant))
+        assert len(got) == len(terms), variant
+        for a, want in zip(got, terms):
+            np.testing.assert_allclose(a, np.where(r.call_mask, want[:, None], 0), atol=1e-9)
+        assert "adv/mean" in stats
+    (a,), _ = variant_advantages(r, _cfg(variant="tgrpo", tgrpo_alpha_step=0.5))
+    step = np.zeros((4, 3))
+    step[:, 0] = _std(r.call_progress[:, 0])
+    step[2:, 2] = _std(r.call_progress[2:, 2])  # both running (both zero: no signal)
+    np.testing.assert_allclose(a, np.where(r.call_mask, 0.5 * step + task[:, None], 0), atol=1e-9)
+    assert set(VARIANTS) == set(expect) | {"tgrpo"}
+
+
+def test_dynamic_sampling_drops_groups_without_signal():
+    # group 0: all fail, subgoal scores differ; group 1: all succeed, equal scores
+    r = _rollout([0, 0, 1, 1], [0.2, 0.6, 1.0, 1.0], [2, 2, 4, 4], [3, 3, 2, 2], 2)
+    hiroc = _cfg(variant="hiroc", dynamic_sampling="signal")
+    adv, _ = variant_advantages(r, hiroc)
+    assert kept_groups(r, adv, hiroc).tolist() == [True, True, False, False]
+    flat = _cfg(variant="no-local", dynamic_sampling="signal")
+    adv, _ = variant_advantages(r, flat)
+    assert kept_groups(r, adv, flat).tolist() == [False] * 4
+    outcome = _cfg(dynamic_sampling="outcome")
+    assert not kept_groups(r, adv, outcome).any()
+    assert kept_groups(r, adv, _cfg(dynamic_sampling="off")).all()
+
+
+def test_epoch_groups_split_over_ranks():
+    cfg = _cfg(num_envs=8, group_size=2)
+    one = epoch_groups(dataclasses.replace(cfg, num_envs=16), 3, 1)
+    two = epoch_groups(cfg, 3, 2)
+    assert one == two and len(two) == 8
+    assert {t for t, _ in two} == {0, 1} and epoch_groups(cfg, 3, 2) == two
+    assert epoch_groups(cfg, 4, 2) != two
+
+
+def test_config_errors():
+    with pytest.raises(ValueError, match="unknown variant"):
+        RlConfig(variant="ppo")
+    with pytest.raises(ValueError, match="multiple of group_size"):
+        RlConfig(num_envs=10, group_size=4)
+    with pytest.raises(ValueError, match="task_ids"):
+        RlConfig(task_ids=[12])
+    for name in ("tiny", "small", "paper"):
+        assert load_preset(name, "rl").epochs >= 1
+
+
+def test_training_resumes_exactly_and_logs(runs, tmp_path):
+    cfg = _cfg(eval_every=2, eval_trials=1)
+    whole = tmp_path / "whole"
+    history = train_rl("spatial", load_executor(runs / "subgoal"), load_planner(runs / "planner"),
+                       cfg, whole)  # fmt: skip
+    assert [h["epoch"] for h in history] == [0, 1] and "eval/success" in history[1]
+    assert history[1]["update/steps"] == 2 and history[1]["env_steps"] > history[0]["env_steps"]
+    lines = (whole / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(x)["epoch"] for x in lines] == [0, 1]
+    assert list((whole / "tb").glob("events.*"))
+    # one epoch, "killed", then resumed: the same model as the uninterrupted run
+    part = tmp_path / "part"
+    pl = load_planner(runs / "planner")
+    train_rl("spatial", load_executor(runs / "subgoal"), pl, dataclasses.replace(cfg, epochs=1),
+             part)  # fmt: skip
+    assert load_checkpoint(part)["step"] == 1
+    ex = load_executor(runs / "subgoal")
+    resumed = train_rl("spatial", ex, pl, cfg, part)
+    assert [h["rollout/success"] for h in resumed] == [h["rollout/success"] for h in history]
+    final = load_executor(whole)
+    for a, b in zip(final.model.state_dict().values(), ex.model.state_dict().values()):
+        assert torch.equal(a, b)
+    assert load_executor(part).conditioning == "subgoal"  # an RL run loads as an executor
+    with pytest.raises(ValueError, match="no-local"):
+        train_rl("spatial", ex, pl, dataclasses.replace(cfg, variant="no-local"), part)
+
+
+def test_variants_check_their_executor(runs, tmp_path):
+    flat, pl = load_executor(runs / "instruction"), load_planner(runs / "planner")
+    with pytest.raises(ValueError, match="subgoal-conditioned"):
+        train_rl("spatial", flat, pl, _cfg(), tmp_path)
+    with pytest.raises(ValueError, match="needs a planner"):
+        train_rl("spatial", flat, None, _cfg(variant="no-align"), tmp_path)
+
+
+def test_cli_runs_each_kind_of_variant(runs, tmp_path, capsys):
+    preset = tmp_path / "p.yaml"
+    preset.write_text(
+        "rl: {task_ids: [0], epochs: 1, num_envs: 2, group_size: 2, max_steps: 18, num_noop: 2,"
+        " eval_every: 1, eval_trials: 1}\n"
+    )
+    common = ["rl", "--suite", "spatial", "--config", str(preset)]
+    for variant, executor in (("loss-sum", "subgoal"), ("no-planner", "instruction"),
+                              ("tgrpo", "subgoal")):  # fmt: skip
+        out = tmp_path / variant
+        argv = [*common, "--variant", variant, "--executor", str(runs / executor)]
+        if variant != "no-planner":
+            argv += ["--planner", str(runs / "planner")]
+        assert main([*argv, "--out", str(out)]) == 0
+        assert f"{variant}: 1 epochs on 1 rank(s)" in capsys.readouterr().out
+    assert main([*common, "--executor", str(runs / "subgoal"), "--out", str(tmp_path / "x")]) == 2
+    assert "needs --planner" in capsys.readouterr().err
+    assert main([*common, "--executor", str(tmp_path / "nothing"), "--planner", "p",
+                 "--out", str(tmp_path / "y")]) == 2  # fmt: skip
+    assert "no checkpoint" in capsys.readouterr().err
+
+
+# ---- two gloo ranks ----
+
+
+def _synthetic_rollout(n: int, seed: int) -> tuple[Rollout, list[np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    c = 3
+    r = _rollout(rng.integers(0, 2, n), rng.random(n), np.full(n, 2), np.full(n, c), 2, c)
+    r.agentview = rng.integers(0, 255, (n, c, 16, 16, 3), dtype=np.uint8)
+    r.eye_in_hand = rng.integers(0, 255, (n, c, 16, 16, 3), dtype=np.uint8)
+    r.proprio = rng.standard_normal((n, c, 8)).astype(np.float32)
+    r.bins = rng.integers(0, 256, (n, c, 8, 7))
+    r.log_probs = np.full((n, c, 8, 7), np.log(1 / 256), np.float32)
+    r.texts = [["pick up the bowl"] * c for _ in range(n)]
+    return r, [rng.standard_normal((n, c))]
+
+
+def _ddp_worker(rank: int, world: int, port: int, executor_dir: str, out: str) -> None:
+    import torch.distributed as dist
+
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    torch.set_num_threads(1)
+    if world > 1:
+        dist.init_process_group("gloo", rank=rank, world_size=world)
+    ex = load_executor(executor_dir)
+    model = ex.model
+    ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    # plain SGD: Adam's normalization would blow float-summation noise in near-zero gradients
+    # up to lr-sized differences
+    opt = torch.optim.SGD(model.parameters(), lr=0.1)
+    r, adv = _synthetic_rollout(8, seed=0)
+    per = 8 // world
+    mine = slice(rank * per, (rank + 1) * per)
+    part = dataclasses.replace(
+        r, **{f.name: getattr(r, f.name)[mine] for f in dataclasses.fields(r)
+              if f.name not in ("timings",)},
+    )  # fmt: skip
+    cfg = _cfg(minibatches=1)
+    for step in range(2):
+        _update(model, ddp, opt, ex, part, [a[mine] for a in adv], np.ones(per, bool), cfg,
+                np.random.default_rng(step))  # fmt: skip
+        flat = torch.cat([p.detach().flatten() for p in model.parameters()])
+        torch.save(flat, f"{out}/w{world}_r{rank}_s{step}.pt")
+    if world > 1:
+        dist.destroy_process_group()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_two_gloo_ranks_match_one_process(runs, tmp_path):
+    ex = str(runs / "subgoal")
+    mp.spawn(_ddp_worker, args=(2, _free_port(), ex, str(tmp_path)), nprocs=2)
+    _ddp_worker(0, 1, 0, ex, str(tmp_path))
+    for step in range(2):
+        r0 = torch.load(tmp_path / f"w2_r0_s{step}.pt")
+        r1 = torch.load(tmp_path / f"w2_r1_s{step}.pt")
+        one = torch.load(tmp_path / f"w1_r0_s{step}.pt")
+        assert torch.equal(r0, r1)  # identical parameters on every rank after each step
+        torch.testing.assert_close(r0, one, atol=2e-5, rtol=1e-4)  # = one process, whole batch
