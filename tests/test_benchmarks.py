@@ -47,3 +47,17 @@ def test_env_throughput_benchmark_quick_runs():
     for row in ("physics only", "render only", "step + render", "thread scaling", "RSS, 64-env"):
         assert row in out, row
     assert "LIBERO OffScreenRenderEnv" in out and "reference: skipped" in out
+
+
+@pytest.mark.slow
+def test_rollout_benchmark_quick_runs():
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "rollout.py"), "--quick"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    out = res.stdout
+    for row in ("env: physics + rendering", "planner", "executor", "reference: bare env pool"):
+        assert row in out, row
+    assert "env + render share" in out

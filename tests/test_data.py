@@ -170,8 +170,9 @@ def test_planner_dataset_in_llamafactory_format(dataset, tmp_path):
     for r in records:
         user, assistant = r["messages"]
         assert (user["role"], assistant["role"]) == ("user", "assistant")
-        assert user["content"].count("<image>") == len(r["images"]) == 1
-        assert (tmp_path / r["images"][0]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert user["content"].count("<image>") == len(r["images"]) == 2  # agentview, wrist
+        for name in r["images"]:
+            assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         k = plan.index(assistant["content"])
         # the previous query's answer: this subgoal mid-segment, the one before at a boundary
         previous = {plan[k - 1] if k else "none", plan[k]}

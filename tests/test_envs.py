@@ -361,6 +361,45 @@ def test_disabled_autoreset_refuses_to_step_a_finished_env():
     assert info["episode_step"].tolist() == [1]
 
 
+def test_inactive_envs_neither_step_nor_render():
+    pool = EnvPool("spatial", [0, 1], camera_size=32, autoreset="disabled")
+    ref = EnvPool("spatial", [1], camera_size=32, autoreset="disabled")
+    pool.reset(init_state=[2, 4])
+    ref.reset(init_state=[4])
+    frozen = pool.get_state(0)
+    active = np.array([False, True])
+    a = random_actions(5, 2, seed=3)
+    for k in range(5):
+        obs, *_, info = pool.step(a[k], active=active)
+        ref_obs, *_ = ref.step(a[k][1:])
+    assert np.array_equal(pool.get_state(0), frozen)  # even a finished env may sit out
+    assert not obs["agentview_image"][0].any()  # zero images for the inactive env
+    assert np.array_equal(obs["agentview_image"][1], ref_obs["agentview_image"][0])
+    assert info["episode_step"].tolist() == [0, 5]
+    a[0, 0, 0] = np.nan  # an inactive env's action is not looked at
+    pool.step(a[0], active=active)
+    with pytest.raises(ValueError, match="active must have shape"):
+        pool.step(a[0], active=[True])
+
+
+def test_set_tasks_retasks_envs_in_place():
+    pool = EnvPool("goal", [0, 1], camera_size=32, perturbations="language:2")
+    pool.set_tasks([3, 1])
+    with pytest.raises(RuntimeError, match="reset"):
+        pool.step(np.zeros((2, 7)))
+    obs, info = pool.reset(init_state=[5, 5])
+    fresh = EnvPool("goal", [3], camera_size=32, perturbations="language:2")
+    fresh_obs, fresh_info = fresh.reset(init_state=[5])
+    assert np.array_equal(obs["agentview_image"][0], fresh_obs["agentview_image"][0])
+    assert info["instruction"][0] == fresh_info["instruction"][0] != pool.specs[0].language
+    assert pool.task_ids == [3, 1] and pool.specs[0].task_id == 3
+    with pytest.raises(ValueError, match="2 envs"):
+        pool.set_tasks([1])
+    with pytest.raises((ValueError, IndexError)):
+        pool.set_tasks([1, 99])
+    assert pool.task_ids == [3, 1]
+
+
 # ---- memory ---------------------------------------------------------------------------------
 def rss_growth(pool, steps, warm_up, seed):
     """MiB by which the peak RSS over the last fifth of `steps` random steps exceeds the peak

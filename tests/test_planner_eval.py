@@ -37,7 +37,7 @@ def synthetic_task(task_id: int, lengths: list[int], rng: np.random.Generator) -
                 states=z,
                 subgoal_index=(np.arange(n) * len(spec.subgoals) // n).astype(np.int32),
                 agentview_rgb=rng.integers(0, 256, (n, 16, 16, 3), dtype=np.uint8),
-                eye_in_hand_rgb=np.zeros((n, 1, 1, 3), np.uint8),
+                eye_in_hand_rgb=rng.integers(0, 256, (n, 16, 16, 3), dtype=np.uint8),
                 gripper_states=z[:, :2],
                 joint_states=z,
                 ee_states=z[:, :6],

@@ -18,8 +18,8 @@ from hiroc.models.executor import ExecutorConfig, encode_inputs
 from hiroc.models.planner import PlannerConfig
 from hiroc.rl.config import VARIANTS, RlConfig
 from hiroc.rl.credit import kept_groups, variant_advantages
-from hiroc.rl.rollout import Rollout, RolloutWorker
-from hiroc.rl.trainer import _update, epoch_groups, evaluate, train_rl
+from hiroc.rl.rollout import Rollout, RolloutWorker, evaluate
+from hiroc.rl.trainer import _update, epoch_groups, train_rl
 from hiroc.tokenizer import ActionTokenizer
 from hiroc.train import ExecutorSftConfig, PlannerSftConfig, train_executor, train_planner
 from hiroc.train.loop import load_checkpoint

@@ -322,6 +322,114 @@ def _cmd_rl(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    """The whole framework on one suite: expert demos -> D_plan / D_exe -> planner SFT ->
+    planner cross-validation -> executor alignment SFT -> hierarchical GRPO -> evaluation
+    (LIBERO protocol, before and after RL) -> videos -> RUN_DIR/report.md and report.html.
+    Each stage is recorded in RUN_DIR/run.json when it finishes and skipped after that; run the
+    same command again to resume a killed run. The tiny preset takes about 15 minutes on a
+    2-core CPU."""
+    from hiroc.pipeline import Run
+
+    run = Run(args.out, args.suite, args.preset, args.variant)
+    bars: dict[str, object] = {}
+
+    def progress(stage: str, done: int, total: int) -> None:
+        from tqdm import tqdm
+
+        bar = bars.get(stage)
+        if bar is None:
+            for old in bars.values():
+                old.close()
+            bars.clear()
+            bar = bars[stage] = tqdm(
+                total=total, desc=stage, disable=None, file=sys.stderr, dynamic_ncols=True
+            )
+        bar.n = done
+        bar.refresh()
+
+    try:
+        state = run.execute(progress, log=lambda msg: print(msg, flush=True), until=args.until)
+    finally:
+        for bar in bars.values():
+            bar.close()
+    total = sum(s["seconds"] for s in state["stages"].values())
+    print(f"run {args.out}: {len(state['stages'])} stages done ({total / 60:.1f} min of work)")
+    if (run.out / "report.md").exists():
+        print(f"report: {run.out / 'report.md'}")
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    """Evaluate a run with LIBERO's protocol (greedy decoding from the fixed init states, the
+    10 no-op steps, the suite's step limit): `executor` is the SFT'd executor (before RL),
+    `system` the RL'd one, both with the planner in the loop (the flat variants without).
+    Prints success per task and the average (the paper's Table 1) and writes
+    RUN_DIR/eval/<kind>.json. --perturb adds the zero-shot LIBERO-Plus evaluation."""
+    from hiroc.evaluation import evaluate_policy, perturbation_eval
+    from hiroc.pipeline import Run
+    from hiroc.utils.io import atomic_write_json, read_json
+
+    state = read_json(f"{args.run}/run.json")
+    run = Run(args.run, args.suite or state["suite"], state["preset"], state["variant"])
+    folder = {"executor": "executor", "system": "rl"}[args.kind]
+    executor, planner = run.models(run.out / folder)
+    trials = args.trials or run.run.eval_trials
+    result = evaluate_policy(run.suite, executor, planner, run.rl, run.run.task_ids, trials)
+    result["kind"] = args.kind
+    atomic_write_json(run.out / "eval" / f"{args.kind}.json", result)
+    print(
+        f"| {args.kind} | "
+        + " | ".join(f"task {t['task_id']}" for t in result["tasks"])
+        + " | avg |"
+    )
+    print("|---" * (len(result["tasks"]) + 2) + "|")
+    print(
+        f"| {run.suite} | "
+        + " | ".join(f"{100 * t['success_rate']:.1f}" for t in result["tasks"])
+        + f" | {100 * result['average']:.1f} |"
+    )
+    if args.perturb:
+        from hiroc.envs.perturb import FAMILIES
+
+        wanted = [f"{f}:3" for f in FAMILIES] if args.perturb == ["all"] else args.perturb
+        res = perturbation_eval(
+            run.suite, executor, planner, run.rl, run.run.task_ids, trials, wanted
+        )
+        atomic_write_json(run.out / "eval" / f"{args.kind}_perturb.json", res)
+        for family, rate in res["perturbations"].items():
+            print(f"{family:<14} {100 * rate:5.1f}%")
+    return 0
+
+
+def _cmd_eval_planner(args: argparse.Namespace) -> int:
+    """5-fold cross-validation of the built-in planner over episodes (the paper's Table 2):
+    next-subgoal text similarity and accuracy and whole-plan accuracy, for short, medium and
+    long episodes (length tertiles) and all of them (mix). Writes the JSON to --out."""
+    from pathlib import Path
+
+    from hiroc.data import load_task_demos, planner_samples
+    from hiroc.train.planner_eval import cross_validate_planner, episode_lengths, format_table
+    from hiroc.train.presets import load_preset
+    from hiroc.utils.io import atomic_write_json
+
+    files = sorted(Path(args.data).glob("**/*_demo.hdf5"))
+    if not files:
+        raise FileNotFoundError(f"{args.data}: no *_demo.hdf5 files (run 'hiroc data generate')")
+    tasks = [load_task_demos(f) for f in files]
+    samples = [s for t in tasks for s in planner_samples(t, args.replan_every)]
+    cfg = load_preset(args.config, "planner")
+    with _progress(args.folds * cfg.steps, "step") as advance:
+        result = cross_validate_planner(
+            samples, episode_lengths(tasks), cfg, args.folds, progress=lambda *_: advance(1)
+        )
+    print(format_table(result))
+    if args.out:
+        atomic_write_json(args.out, result)
+        print(f"wrote {args.out}")
+    return 0
+
+
 def _cmd_sim_init_states(args: argparse.Namespace) -> int:
     """Regenerate the fixed init states (NUM per task, deterministic in SEED) and write them
     atomically to hiroc/assets/init_states/<suite>.npz. Run after any change to the simulator:
@@ -491,6 +599,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device of the executor (default cpu)")
     p.set_defaults(func=_cmd_rl)
 
+    from hiroc.pipeline import STAGES
+
+    p = sub.add_parser(
+        "run",
+        help="the whole framework on one suite, stage by stage (resumable)",
+        description=_cmd_run.__doc__,
+    )
+    p.add_argument("--suite", required=True, help="spatial, object, goal or long")
+    p.add_argument(
+        "--preset", default="tiny", help="tiny, small, paper or a YAML file (default tiny)"
+    )
+    p.add_argument("--out", required=True, metavar="RUN_DIR", help="everything goes here")
+    p.add_argument("--variant", choices=VARIANTS, help="RL variant (default: the preset's)")
+    p.add_argument("--until", choices=STAGES, help="stop after this stage")
+    p.set_defaults(func=_cmd_run)
+
+    ev = _command_group(
+        sub,
+        "eval",
+        "evaluate a run (executor, system) or cross-validate a planner (planner)",
+        "Evaluation.",
+    )
+    for kind in ("executor", "system"):
+        q = ev.add_parser(
+            kind,
+            help=f"LIBERO protocol on a run's {'SFT' if kind == 'executor' else 'RL'}'d executor",
+            description=_cmd_eval.__doc__,
+        )
+        q.add_argument("--run", required=True, metavar="RUN_DIR", help="a 'hiroc run' folder")
+        q.add_argument("--suite", help="default: the run's suite")
+        q.add_argument("--trials", type=int, help="init states per task (default: the preset's)")
+        q.add_argument(
+            "--perturb",
+            action="append",
+            metavar="FAMILY[:LEVEL]",
+            help="also evaluate under a LIBERO-Plus perturbation (repeatable, or 'all')",
+        )
+        q.set_defaults(func=_cmd_eval, kind=kind)
+    q = ev.add_parser(
+        "planner",
+        help="5-fold cross-validation of the built-in planner (Table 2)",
+        description=_cmd_eval_planner.__doc__,
+    )
+    q.add_argument("--data", required=True, metavar="DIR", help="folder of demo files")
+    q.add_argument(
+        "--config", default="tiny", help="tiny, small, paper or a YAML file (default tiny)"
+    )
+    q.add_argument("--folds", type=int, default=5, help="folds (default 5)")
+    q.add_argument(
+        "--replan-every", type=int, default=20, help="policy calls between queries (default 20)"
+    )
+    q.add_argument("--out", metavar="JSON", help="write the result here")
+    q.set_defaults(func=_cmd_eval_planner)
+
     sim = _command_group(
         sub, "sim", "simulator maintenance (init-states)", "Simulator maintenance."
     )
@@ -514,7 +676,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
-    sub_command = getattr(args, "sim_command", None) or getattr(args, "data_command", None)
+    sub_command = next(
+        (getattr(args, f"{g}_command", None) for g in ("sim", "data", "eval")
+         if getattr(args, f"{g}_command", None)),
+        None,
+    )  # fmt: skip
     command = " ".join(c for c in (args.command, sub_command) if c)
     try:
         return int(args.func(args) or 0)

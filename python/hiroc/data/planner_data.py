@@ -27,10 +27,15 @@ CHUNK = 8  # actions per policy call (OpenVLA-OFT)
 NO_SUBGOAL = "none"
 
 
+PLANNER_CAMERAS = ("agentview", "eye_in_hand")
+
+
 def planner_prompt(instruction: str, previous: str | None) -> str:
-    """The user turn the planner sees (one `<image>` tag: the agentview frame)."""
+    """The user turn the planner sees: one `<image>` tag per camera (the agentview frame, then
+    the wrist frame, which shows whether the gripper is at or holding the object)."""
     return (
-        f"<image>Task: {instruction}. Previous subgoal: {previous or NO_SUBGOAL}. "
+        f"{'<image>' * len(PLANNER_CAMERAS)}Task: {instruction}. "
+        f"Previous subgoal: {previous or NO_SUBGOAL}. "
         "What is the next subgoal?"
     )
 
@@ -46,7 +51,7 @@ def query_steps(subgoal_index: np.ndarray, replan_every: int) -> list[int]:
 
 @dataclass
 class PlanSample:
-    image: np.ndarray  # (H, W, 3) uint8
+    image: np.ndarray  # (cameras, H, W, 3) uint8, PLANNER_CAMERAS
     prompt: str
     label: str
     episode: str  # "<task file stem>/demo_<i>", for cross-validation by episode
@@ -63,7 +68,7 @@ def planner_samples(task: TaskDemos, replan_every: int = 20) -> list[PlanSample]
             k = int(demo.subgoal_index[t])
             out.append(
                 PlanSample(
-                    demo.agentview_rgb[t],
+                    np.stack([demo.agentview_rgb[t], demo.eye_in_hand_rgb[t]]),
                     planner_prompt(task.language, previous),
                     task.subgoals[k],
                     f"{task.path.stem}/demo_{i}",
@@ -106,15 +111,16 @@ def build_planner_dataset(
     (out / "images").mkdir(parents=True, exist_ok=True)
     records = []
     for n, s in enumerate(kept):
-        name = f"images/{n:06d}.png"
-        _core.write_png(str(out / name), np.ascontiguousarray(s.image))
+        names = [f"images/{n:06d}_{cam}.png" for cam in PLANNER_CAMERAS]
+        for name, image in zip(names, s.image):
+            _core.write_png(str(out / name), np.ascontiguousarray(image))
         records.append(
             {
                 "messages": [
                     {"role": "user", "content": s.prompt},
                     {"role": "assistant", "content": s.label},
                 ],
-                "images": [name],
+                "images": names,
                 "episode": s.episode,
             }
         )

@@ -164,6 +164,12 @@ class EnvPool:
         return self._pool.num_envs
 
     @property
+    def fixed_init_states(self) -> bool:
+        """Whether resets can take one of the 50 fixed init states (not under a layout
+        perturbation, whose distractors the stored states lack)."""
+        return self._layout is None
+
+    @property
     def max_subgoals(self) -> int:
         return self._pool.max_subgoals
 

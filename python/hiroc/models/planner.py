@@ -1,12 +1,13 @@
 """The built-in planner: a small VLM that writes the next subgoal (the paper's planner, sized for
-a CPU). A conv encoder turns the agentview frame into 8x8 patch tokens; the prompt (instruction and
-previous subgoal) and the subgoal so far are text tokens; one transformer attends over all of it
-with a prefix-LM mask (the image and prompt see each other, the subgoal is written left to right)
-and predicts the subgoal's tokens, trained with token cross-entropy (Eq. 1) and decoded greedily.
+a CPU). A conv encoder turns each camera frame (agentview and wrist) into 8x8 patch tokens; the
+prompt (instruction and previous subgoal) and the subgoal so far are text tokens; one transformer
+attends over all of it with a prefix-LM mask (the images and prompt see each other, the subgoal is
+written left to right) and predicts the subgoal's tokens, trained with token cross-entropy (Eq. 1)
+and decoded greedily.
 
     model = PlannerModel(PlannerConfig(), tokenizer.vocab_size)
-    loss = model.loss(images, prompt_ids, label_ids)          # (B, H, W, 3) uint8, token lists
-    texts = model.generate(images, prompts, tokenizer)         # greedy
+    loss = model.loss(batch)              # images (B, cameras, H, W, 3) uint8 (or (B, H, W, 3))
+    texts = model.generate(images, prompts, tokenizer)  # greedy
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ class PlannerModel(nn.Module):
         self.config = config
         d = config.d_model
         self.image = ImageEncoder(d, config.patch_grid)
+        self.camera = nn.Embedding(2, d)
         self.embed = nn.Embedding(vocab_size, d)
         self.text_pos = nn.Parameter(torch.zeros(config.max_prompt + config.max_label, d))
         self.segment = nn.Embedding(3, d)  # image, prompt, subgoal
@@ -75,7 +77,10 @@ class PlannerModel(nn.Module):
 
     def _hidden(self, images, prompt, prompt_pad, label_in) -> torch.Tensor:
         b, p, n = prompt.shape[0], prompt.shape[1], label_in.shape[1]
-        img = self.image(images)
+        views = images if images.ndim == 5 else images[:, None]  # (B, cameras, H, W, 3)
+        img = torch.cat(
+            [self.image(views[:, c]) + self.camera.weight[c] for c in range(views.shape[1])], 1
+        )
         k = img.shape[1]
         text = self.embed(torch.cat([prompt, label_in], 1)) + self.text_pos[: p + n]
         seg = torch.cat(

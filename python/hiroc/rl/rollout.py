@@ -25,11 +25,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from hiroc.data.planner_data import CHUNK, planner_prompt
+from hiroc.data.planner_data import CHUNK, PLANNER_CAMERAS, planner_prompt
 from hiroc.envs.pool import EnvPool
 from hiroc.rl.config import RlConfig
 from hiroc.train.trained import TrainedExecutor, TrainedPlanner
 
+ORACLE = "oracle"  # in place of a planner: the tracker's current subgoal (an upper bound)
 NOOP = np.array([0, 0, 0, 0, 0, 0, -1], np.float64)  # LIBERO's dummy action: stay, gripper open
 
 
@@ -53,6 +54,8 @@ class Rollout:
     bins: np.ndarray | None = None  # (N, C, 8, 7) int64 in [0, 256)
     log_probs: np.ndarray | None = None  # (N, C, 8, 7) float32
     timings: dict[str, float] = field(default_factory=dict)  # seconds: env, planner, executor
+    frames: np.ndarray | None = None  # (N, steps, H, W, 3) agentview every env step (video=True)
+    captions: list[list[str]] | None = None  # the conditioning text of every frame
 
     @property
     def num_trajectories(self) -> int:
@@ -64,20 +67,21 @@ class Rollout:
 
 
 class RolloutWorker:
-    """Runs batches of episodes with a frozen planner (None: the instruction is the text) and the
-    executor on one pool of up to `num_envs` envs of `suite`, re-tasked as each batch needs."""
+    """Runs batches of episodes with a frozen planner (None: the instruction is the text;
+    ORACLE: the tracker's subgoal, at the planner's cadence) and the executor on one pool of up
+    to `num_envs` envs of `suite`, re-tasked as each batch needs."""
 
     def __init__(
         self,
         suite: str,
         executor: TrainedExecutor,
-        planner: TrainedPlanner | None,
+        planner: TrainedPlanner | str | None,
         cfg: RlConfig,
         num_envs: int | None = None,
         perturbations: Sequence[str] | None = None,
         perturbation_seed: int = 0,
     ) -> None:
-        if planner is not None and planner.image_size != executor.image_size:
+        if planner not in (None, ORACLE) and planner.image_size != executor.image_size:
             raise ValueError(
                 f"the planner was trained on {planner.image_size}px frames and the executor "
                 f"on {executor.image_size}px; train both on the same demos"
@@ -93,9 +97,12 @@ class RolloutWorker:
             perturbation_seed=perturbation_seed,
         )
 
+    def step_limit(self) -> int:
+        """Env steps an episode may take (the suite's, unless the config sets one)."""
+        return self.cfg.max_steps or self.pool.specs[0].max_steps
+
     def max_calls(self) -> int:
-        limit = self.cfg.max_steps or self.pool.specs[0].max_steps
-        return max(1, math.ceil((limit - self.cfg.num_noop) / CHUNK))
+        return max(1, math.ceil((self.step_limit() - self.cfg.num_noop) / CHUNK))
 
     def collect(
         self,
@@ -104,15 +111,22 @@ class RolloutWorker:
         seed: int = 0,
         greedy: bool = False,
         record: bool = True,
+        video: bool = False,
     ) -> Rollout:
         """One episode per (task, init state) pair, at most num_envs of them, sampled with a
-        generator seeded by `seed` (greedy: the argmax bins, as evaluation does)."""
+        generator seeded by `seed` (greedy: the argmax bins, as evaluation does). `record`
+        keeps what the update needs; `video` every env step's agentview frame and caption."""
         n = len(task_ids)
         if n != len(init_states) or not 0 < n <= self.num_envs:
             raise ValueError(f"{n} tasks / {len(init_states)} init states for {self.num_envs} envs")
         pad = self.num_envs - n  # a short batch parks the spare envs, inactive
         self.pool.set_tasks([*task_ids, *[task_ids[0]] * pad])
-        obs, _ = self.pool.reset(init_state=[*init_states, *[init_states[0]] * pad])
+        starts = [*init_states, *[init_states[0]] * pad]
+        if self.pool.fixed_init_states:
+            obs, info = self.pool.reset(init_state=starts)
+        else:  # layout perturbation: the index seeds a fresh init state
+            obs, info = self.pool.reset(seed=starts)
+        tracked = list(info["subgoal"][:n])
         specs = self.pool.specs[:n]
         instructions = self.pool.instructions[:n]
         cfg, ex = self.cfg, self.executor
@@ -126,17 +140,33 @@ class RolloutWorker:
         steps = np.zeros(n, np.int64)
         done_count = np.zeros(n, np.int64)
 
+        limit = self.step_limit()
+        frames = (
+            np.zeros((n, limit + 1, *obs["agentview_image"].shape[1:]), np.uint8) if video else None
+        )
+        captions: list[list[str]] = [[] for _ in range(n)]
+        current = list(instructions)
+
         def step(actions: np.ndarray) -> None:
             nonlocal obs, t_env
             t0 = time.perf_counter()
             obs, _, term, trunc, info = self.pool.step(actions, active=alive)
             t_env += time.perf_counter() - t0
             live = alive[:n].copy()
+            if video:
+                for i in np.flatnonzero(live):
+                    frames[i, steps[i] + 1] = obs["agentview_image"][i]
+                    captions[i].append(current[i])
             steps[live] += 1
             success[live & term[:n]] = True
             done_count[:] = (info["subgoal_done_steps"][:n] >= 0).sum(1)
+            tracked[:] = [t or "" for t in info["subgoal"][:n]]
             alive[:n] &= ~(term[:n] | trunc[:n])
 
+        if video:
+            frames[:, 0] = obs["agentview_image"][:n]
+            for c in captions:
+                c.append("")
         noop = np.tile(NOOP, (self.num_envs, 1))
         for _ in range(cfg.num_noop):
             if alive.any():
@@ -155,7 +185,6 @@ class RolloutWorker:
                 bins=np.zeros((n, calls, CHUNK, 7), np.int64),
                 log_probs=np.zeros((n, calls, CHUNK, 7), np.float32),
             )
-        current = list(instructions)
         issued: list[list[str]] = [[] for _ in range(n)]
         for c in range(calls):
             idx = np.flatnonzero(alive[:n])
@@ -163,12 +192,17 @@ class RolloutWorker:
                 break
             if self.planner is not None and c % cfg.replan_every == 0:
                 t0 = time.perf_counter()
-                prompts = [
-                    planner_prompt(instructions[i], issued[i][-1] if issued[i] else None)
-                    for i in idx
-                ]
-                frames = torch.as_tensor(obs["agentview_image"][idx])
-                said = self.planner.model.generate(frames, prompts, self.planner.tokenizer)
+                if self.planner == ORACLE:
+                    said = [tracked[i] for i in idx]
+                else:
+                    prompts = [
+                        planner_prompt(instructions[i], issued[i][-1] if issued[i] else None)
+                        for i in idx
+                    ]
+                    views = torch.as_tensor(
+                        np.stack([obs[f"{c}_image"][idx] for c in PLANNER_CAMERAS], 1)
+                    )
+                    said = self.planner.model.generate(views, prompts, self.planner.tokenizer)
                 for i, text in zip(idx, said):
                     current[i] = text
                     if not issued[i] or issued[i][-1] != text:
@@ -222,5 +256,33 @@ class RolloutWorker:
             call_progress=progress,
             texts=texts,
             timings={"env": t_env, "planner": t_plan, "executor": t_exec},
+            frames=frames,
+            captions=captions if video else None,
             **rec,
         )
+
+
+def evaluate(
+    worker: RolloutWorker, task_ids: list[int], trials: int, seed: int = 0
+) -> dict[int, dict]:
+    """Greedy episodes from fixed init states 0..trials-1 of each task (LIBERO's protocol):
+    per task successes, trials, mean subgoal completion and each episode's success."""
+    jobs = [(t, k) for t in task_ids for k in range(trials)]
+    out = {
+        t: {"successes": 0, "trials": 0, "subgoal_completion": 0.0, "episodes": []}
+        for t in task_ids
+    }
+    for first in range(0, len(jobs), worker.num_envs):
+        chunk = jobs[first : first + worker.num_envs]
+        r = worker.collect(
+            [t for t, _ in chunk], [k for _, k in chunk], seed=seed, greedy=True, record=False
+        )
+        for (t, _), ok, score in zip(chunk, r.success, r.subgoal_score):
+            out[t]["episodes"].append(bool(ok))
+            out[t]["successes"] += int(ok)
+            out[t]["trials"] += 1
+            out[t]["subgoal_completion"] += float(score)
+    for t in task_ids:
+        out[t]["success_rate"] = out[t]["successes"] / max(1, out[t]["trials"])
+        out[t]["subgoal_completion"] /= max(1, out[t]["trials"])
+    return out

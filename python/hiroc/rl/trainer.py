@@ -27,7 +27,7 @@ from hiroc.models.executor import encode_inputs
 from hiroc.rl.config import RlConfig
 from hiroc.rl.credit import kept_groups, variant_advantages
 from hiroc.rl.loss import ppo_clip_loss
-from hiroc.rl.rollout import Rollout, RolloutWorker
+from hiroc.rl.rollout import Rollout, RolloutWorker, evaluate
 from hiroc.tasks import normalize_suite
 from hiroc.train.loop import load_checkpoint, save_checkpoint
 from hiroc.train.trained import TrainedExecutor, TrainedPlanner
@@ -59,28 +59,6 @@ def epoch_groups(cfg: RlConfig, epoch: int, world: int) -> list[tuple[int, int]]
     inits = rng.integers(0, NUM_INIT_STATES, total)
     first = epoch * total
     return [(cfg.task_ids[(first + g) % len(cfg.task_ids)], int(inits[g])) for g in range(total)]
-
-
-def evaluate(
-    worker: RolloutWorker, task_ids: list[int], trials: int, seed: int = 0
-) -> dict[int, dict]:
-    """Greedy episodes from fixed init states 0..trials-1 of each task (LIBERO's protocol):
-    per task successes, trials and mean subgoal completion."""
-    jobs = [(t, k) for t in task_ids for k in range(trials)]
-    out = {t: {"successes": 0, "trials": 0, "subgoal_completion": 0.0} for t in task_ids}
-    for first in range(0, len(jobs), worker.num_envs):
-        chunk = jobs[first : first + worker.num_envs]
-        r = worker.collect(
-            [t for t, _ in chunk], [k for _, k in chunk], seed=seed, greedy=True, record=False
-        )
-        for (t, _), ok, score in zip(chunk, r.success, r.subgoal_score):
-            out[t]["successes"] += int(ok)
-            out[t]["trials"] += 1
-            out[t]["subgoal_completion"] += float(score)
-    for t in task_ids:
-        out[t]["success_rate"] = out[t]["successes"] / max(1, out[t]["trials"])
-        out[t]["subgoal_completion"] /= max(1, out[t]["trials"])
-    return out
 
 
 def _samples(r: Rollout, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -60,7 +60,7 @@ def train_planner(
         run_dir,
         checkpoint_every,
         progress=progress,
-        extra={"kind": "planner", "tokenizer": tok.to_json(), "image_size": int(images.shape[1])},
+        extra={"kind": "planner", "tokenizer": tok.to_json(), "image_size": int(images.shape[-2])},
     )
     return model, tok, losses
 

@@ -4,6 +4,7 @@ config dataclasses; unknown keys are errors, so a typo in a preset cannot pass s
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
@@ -26,10 +27,36 @@ def _build(cls, values: dict, where: str):
     return cls(**values)
 
 
-def load_preset(name_or_path: str, kind: str) -> PlannerSftConfig | ExecutorSftConfig | RlConfig:
-    """The `kind` ("planner", "executor" or "rl") section of a preset name or YAML path."""
-    if kind not in ("planner", "executor", "rl"):
-        raise ValueError(f"kind must be planner, executor or rl, got {kind!r}")
+@dataclass
+class RunConfig:
+    """The `run` section: what `hiroc run` feeds the stages (data, evaluation, reports)."""
+
+    demos_per_task: int = 50
+    camera_size: int = 128
+    task_ids: list[int] = field(default_factory=lambda: list(range(10)))
+    planner_cv_folds: int = 5  # 0: skip the cross-validation
+    eval_trials: int = 50  # LIBERO's protocol: 50 init states per task
+    perturbations: list[str] = field(default_factory=list)  # e.g. ["camera:3", "light:3"]
+    videos: bool = True
+
+    def __post_init__(self) -> None:
+        if self.demos_per_task < 1 or self.eval_trials < 1 or self.camera_size < 16:
+            raise ValueError(
+                "run: demos_per_task and eval_trials must be >= 1 and camera_size >= 16"
+            )
+        if not self.task_ids or any(not 0 <= t < 10 for t in self.task_ids):
+            raise ValueError(f"run: task_ids must be ids in 0..9, got {self.task_ids}")
+
+
+SECTIONS = ("planner", "executor", "rl", "run")
+
+
+def load_preset(
+    name_or_path: str, kind: str
+) -> PlannerSftConfig | ExecutorSftConfig | RlConfig | RunConfig:
+    """The `kind` section ("planner", "executor", "rl" or "run") of a preset name or YAML."""
+    if kind not in SECTIONS:
+        raise ValueError(f"kind must be one of {', '.join(SECTIONS)}, got {kind!r}")
     path = PRESET_DIR / f"{name_or_path}.yaml" if name_or_path in PRESETS else Path(name_or_path)
     if not path.is_file():
         raise FileNotFoundError(
@@ -42,8 +69,8 @@ def load_preset(name_or_path: str, kind: str) -> PlannerSftConfig | ExecutorSftC
     if kind not in doc:
         raise ValueError(f"{path}: no '{kind}' section")
     section = dict(doc[kind])
-    if kind == "rl":
-        return _build(RlConfig, section, f"{path}: rl")
+    if kind in ("rl", "run"):
+        return _build(RlConfig if kind == "rl" else RunConfig, section, f"{path}: {kind}")
     model_cls, sft_cls = (
         (PlannerConfig, PlannerSftConfig)
         if kind == "planner"

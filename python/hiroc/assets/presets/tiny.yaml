@@ -6,7 +6,7 @@ planner:
   lr: 1.0e-3
 executor:
   model: {d_model: 64, n_layers: 2, n_heads: 4}
-  steps: 400
+  steps: 3000
   batch_size: 32
   lr: 1.0e-3
 rl:
@@ -14,7 +14,15 @@ rl:
   epochs: 4
   num_envs: 16
   group_size: 8
-  replan_every: 4  # shorter than the paper's 20: CPU episodes are 27-65 calls long
+  replan_every: 4  # not the paper's 20: CPU episodes are 27-65 calls long
+  temperature: 1.0  # the built-in executor's bins are broad: 1.6 (SimpleVLA-RL) samples noise
   lr: 1.0e-4
   minibatches: 2
   eval_every: 0
+run:
+  # two tasks of the suite at 64 px: the whole pipeline in about a quarter of an hour
+  demos_per_task: 30
+  camera_size: 64
+  task_ids: [0, 1]
+  planner_cv_folds: 5
+  eval_trials: 10

@@ -1,0 +1,108 @@
+"""Rollout benchmark: env steps/s of planner-in-the-loop rollouts with the built-in executor, and
+where the time goes (env physics + rendering, planner, executor, the rest).
+
+    python benchmarks/rollout.py                    # 64 envs, the small preset's models, 128 px
+    python benchmarks/rollout.py --preset paper     # the largest built-in models
+    python benchmarks/rollout.py --quick            # 8 envs, 32 px, a smoke run
+
+The models have random weights (speed does not depend on them), sized by the preset. The
+reference, measured in the same run, is the bare env pool stepping the same envs with random
+actions; its steps/s over the rollout's is the price of the models in the loop. Target: the env
+and renderer take at most a third of rollout time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+from machine import describe
+
+from hiroc.envs.pool import EnvPool
+from hiroc.models.executor import ExecutorModel
+from hiroc.models.planner import PlannerModel
+from hiroc.models.text import TextTokenizer
+from hiroc.rl.config import RlConfig
+from hiroc.rl.rollout import RolloutWorker
+from hiroc.tokenizer import ActionTokenizer
+from hiroc.train.presets import load_preset
+from hiroc.train.trained import TrainedExecutor, TrainedPlanner
+
+
+def build(preset: str, size: int) -> tuple[TrainedExecutor, TrainedPlanner]:
+    tok = TextTokenizer.train()
+    torch.manual_seed(0)
+    ex_cfg = load_preset(preset, "executor").model
+    pl_cfg = load_preset(preset, "planner").model
+    actions = np.random.default_rng(0).uniform(-1, 1, (1000, 7)).astype(np.float32)
+    executor = TrainedExecutor(
+        ExecutorModel(ex_cfg, tok.vocab_size).eval(),
+        tok,
+        ActionTokenizer.from_actions(actions),
+        "subgoal",
+        size,
+    )
+    return executor, TrainedPlanner(PlannerModel(pl_cfg, tok.vocab_size).eval(), tok, size)
+
+
+def bare_pool(suite: str, n: int, size: int, steps: int) -> float:
+    """Steps/s of the same pool stepping random actions (physics + both cameras)."""
+    pool = EnvPool(suite, [0] * n, camera_size=size)
+    pool.reset(seed=0)
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, n, 7))
+    t0 = time.perf_counter()
+    for a in actions:
+        pool.step(a)
+    return steps * n / (time.perf_counter() - t0)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--preset", default="small", help="model sizes (default small)")
+    p.add_argument("--suite", default="spatial")
+    p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument("--size", type=int, default=128, help="camera side (default 128)")
+    p.add_argument("--max-steps", type=int, default=120, help="env steps per episode")
+    p.add_argument("--quick", action="store_true", help="8 envs, 32 px, 40 steps")
+    args = p.parse_args()
+    if args.quick:
+        args.num_envs, args.size, args.max_steps = 8, 32, 40
+    executor, planner = build(args.preset, args.size)
+    cfg = RlConfig(
+        task_ids=[0], num_envs=args.num_envs, group_size=args.num_envs, max_steps=args.max_steps
+    )
+    worker = RolloutWorker(args.suite, executor, planner, cfg)
+    worker.collect([0] * args.num_envs, [0] * args.num_envs, seed=0)  # warm-up
+    t0 = time.perf_counter()
+    r = worker.collect([0] * args.num_envs, list(range(args.num_envs)), seed=1)
+    total = time.perf_counter() - t0
+    rate = r.env_steps / total
+    ref = bare_pool(args.suite, args.num_envs, args.size, max(10, args.max_steps // 4))
+
+    print(f"machine: {describe(f'torch {torch.__version__}')}")
+    print(
+        f"rollout: {args.num_envs} envs x {args.max_steps} steps, {args.size}px, "
+        f"{args.preset} preset models (random weights), planner every {cfg.replan_every} calls"
+    )
+    print(f"\n{'part':<34} {'seconds':>9} {'share':>7}")
+    print("-" * 52)
+    parts = dict(r.timings)
+    parts["other (Python, recording)"] = total - sum(parts.values())
+    names = {"env": "env: physics + rendering", "planner": "planner", "executor": "executor"}
+    for key, sec in parts.items():
+        print(f"{names.get(key, key):<34} {sec:>9.2f} {100 * sec / total:>6.1f}%")
+    print(f"{'total':<34} {total:>9.2f} {100.0:>6.1f}%")
+    print(f"\n{'throughput':<34} {'steps/s':>9} {'ratio':>7}")
+    print("-" * 52)
+    print(f"{'rollout (models in the loop)':<34} {rate:>9.0f} {rate / ref:>6.2f}x")
+    print(f"{'reference: bare env pool':<34} {ref:>9.0f} {1.0:>6.2f}x")
+    share = r.timings["env"] / total
+    verdict = "met" if share <= 1 / 3 else "NOT met"
+    print(f"\nenv + render share {100 * share:.0f}% of rollout time (target <= 33%: {verdict})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,151 @@
+"""Evaluating trained policies: LIBERO's protocol (greedy decoding from the fixed init states,
+the no-op steps, the suite's step limit) with the planner in the loop, the zero-shot LIBERO-Plus
+evaluation per perturbation family, and pictures of episodes (videos, the case-study strip).
+
+Results are JSON-able dicts in the layout `hiroc.report` reads:
+    {"suite", "kind", "trials_per_task", "average",
+     "tasks": [{"task_id", "instruction", "trials", "successes", "success_rate",
+                "subgoal_completion", "episodes": [bool per init state]}]}
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hiroc import _core
+from hiroc.rl.config import RlConfig
+from hiroc.rl.rollout import RolloutWorker, evaluate
+from hiroc.tasks import get_task, normalize_suite
+from hiroc.train.trained import TrainedExecutor, TrainedPlanner
+from hiroc.utils.io import atomic_write_bytes
+
+
+def evaluate_policy(
+    suite: str,
+    executor: TrainedExecutor,
+    planner: TrainedPlanner | None,
+    cfg: RlConfig,
+    task_ids: list[int],
+    trials: int = 50,
+    perturbations: list[str] | None = None,
+    num_envs: int | None = None,
+) -> dict:
+    """Success per task over init states 0..trials-1 (greedy), and the suite average."""
+    suite = normalize_suite(suite)
+    worker = RolloutWorker(
+        suite, executor, planner, cfg, num_envs=num_envs, perturbations=perturbations
+    )
+    res = evaluate(worker, task_ids, trials, seed=cfg.seed)
+    tasks = [
+        {
+            "task_id": t,
+            "instruction": get_task(suite, t).language,
+            **{k: res[t][k] for k in ("trials", "successes", "success_rate")},
+            "subgoal_completion": res[t]["subgoal_completion"],
+            "episodes": res[t]["episodes"],
+        }
+        for t in task_ids
+    ]
+    return {
+        "suite": suite,
+        "kind": "system" if planner is not None else "executor",
+        "trials_per_task": trials,
+        "perturbations_applied": list(perturbations or []),
+        "tasks": tasks,
+        "average": float(np.mean([t["success_rate"] for t in tasks])),
+    }
+
+
+def perturbation_eval(
+    suite: str,
+    executor: TrainedExecutor,
+    planner: TrainedPlanner | None,
+    cfg: RlConfig,
+    task_ids: list[int],
+    trials: int,
+    perturbations: list[str],
+) -> dict:
+    """The zero-shot LIBERO-Plus evaluation: one protocol run per perturbation ("family" or
+    "family:level"); `perturbations` maps each family to its average success."""
+    rates: dict[str, float] = {}
+    runs = {}
+    for p in perturbations:
+        r = evaluate_policy(suite, executor, planner, cfg, task_ids, trials, [p])
+        runs[p] = r
+        rates[p.split(":")[0]] = r["average"]
+    base = next(iter(runs.values()))
+    return {
+        **{k: base[k] for k in ("suite", "trials_per_task")},
+        "kind": "system_perturb",
+        "tasks": [],
+        "perturbations": rates,
+        "runs": {p: {"average": r["average"], "tasks": r["tasks"]} for p, r in runs.items()},
+    }
+
+
+@dataclass
+class Episode:
+    frames: np.ndarray  # (T, H, W, 3) agentview
+    captions: list[str]  # the executor's text at each frame
+    success: bool
+    instruction: str
+
+
+def record_episode(
+    suite: str,
+    executor: TrainedExecutor,
+    planner: TrainedPlanner | None,
+    cfg: RlConfig,
+    task_id: int,
+    init_state: int,
+    path: str | Path,
+    scale: int = 4,
+    fps: float = 20.0,
+) -> Episode:
+    """Replays one greedy evaluation episode and writes it as an mp4 (frames scaled up
+    `scale` times, the current subgoal as the caption); returns its frames."""
+    worker = RolloutWorker(suite, executor, planner, cfg, num_envs=1)
+    r = worker.collect([task_id], [init_state], seed=cfg.seed, greedy=True, video=True)
+    steps = int(r.steps[0]) + 1
+    frames = r.frames[0, :steps]
+    # an undertrained planner can write stray bytes; captions keep the printable text
+    captions = ["".join(ch for ch in c if ch.isprintable()) for c in r.captions[0][:steps]]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    h, w = frames.shape[1] * scale, frames.shape[2] * scale
+    writer = _core.VideoWriter(str(path), h, w, fps)
+    for frame, caption in zip(frames, captions):
+        big = np.ascontiguousarray(frame.repeat(scale, 0).repeat(scale, 1))
+        writer.write(big, caption)
+    writer.close()
+    return Episode(frames, captions, bool(r.success[0]), worker.pool.instructions[0])
+
+
+def case_study(episode: Episode, path: str | Path, max_frames: int = 6) -> Path:
+    """The paper's case-study figure: a strip of frames, one where each new subgoal begins and
+    the last, with the planner's subgoal written under each (PNG, written atomically)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    starts = [
+        k for k in range(1, len(episode.captions)) if episode.captions[k] != episode.captions[k - 1]
+    ]
+    picks = (starts + [len(episode.frames) - 1])[:max_frames]
+    fig = Figure(figsize=(2.2 * len(picks), 2.9))
+    FigureCanvasAgg(fig)
+    outcome = "success" if episode.success else "failure"
+    fig.suptitle(f"{episode.instruction} ({outcome})", fontsize=9)
+    for n, k in enumerate(picks):
+        ax = fig.add_subplot(1, len(picks), n + 1)
+        ax.imshow(episode.frames[k])
+        ax.set_axis_off()
+        ax.set_title(f"step {k}", fontsize=8)
+        ax.text(0.5, -0.08, episode.captions[k], transform=ax.transAxes, ha="center", va="top",
+                fontsize=8, wrap=True)  # fmt: skip
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    return atomic_write_bytes(path, buf.getvalue())

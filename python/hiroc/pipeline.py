@@ -1,0 +1,282 @@
+"""`hiroc run`: the whole framework on one suite, stage by stage (hiroc-paper.tex, Figure 1):
+
+    demos         scripted-expert demos, LIBERO's HDF5 layout         RUN/data/
+    planner_data  D_plan in LlamaFactory's format                     RUN/plan/
+    planner       planner SFT (Eq. 1)                                 RUN/planner/
+    planner_cv    5-fold cross-validation of the planner (Table 2)   RUN/planner_cv.json
+    executor      executor alignment SFT on subgoal text (Eq. 2)      RUN/executor/
+    rl            hierarchical GRPO with the planner in the loop      RUN/rl/
+    eval          LIBERO protocol before (executor) and after RL      RUN/eval/
+                  (system), and the LIBERO-Plus perturbations
+    media         a success and a failure video, the case study       RUN/videos/, case_study.png
+    report        report.md and report.html                          RUN/report.*
+
+RUN/run.json records each finished stage and its time; a finished stage is skipped, and an
+unfinished one resumes from what it left (demo files are complete or absent, checkpoints are
+swapped in whole), so running the same command again continues a killed run.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+from hiroc.tasks import normalize_suite
+from hiroc.utils.io import atomic_write_json, read_json
+
+STAGES = (
+    "demos",
+    "planner_data",
+    "planner",
+    "planner_cv",
+    "executor",
+    "rl",
+    "eval",
+    "media",
+    "report",
+)
+
+Progress = Callable[[str, int, int], None]  # (stage, done, total)
+
+
+class Run:
+    """A run folder and its presets: `Run(out, suite, preset).execute()`."""
+
+    def __init__(
+        self, out: str | Path, suite: str, preset: str = "tiny", variant: str | None = None
+    ) -> None:
+        from hiroc.train.presets import load_preset
+
+        self.out = Path(out)
+        self.suite = normalize_suite(suite)
+        self.preset = preset
+        self.run = load_preset(preset, "run")
+        self.planner_cfg = load_preset(preset, "planner")
+        self.executor_cfg = load_preset(preset, "executor")
+        rl = load_preset(preset, "rl")
+        self.rl = replace(rl, variant=variant or rl.variant, task_ids=list(self.run.task_ids))
+        self.state = self._load_state()
+
+    # ---- bookkeeping ----
+    def _load_state(self) -> dict:
+        path = self.out / "run.json"
+        want = {"suite": self.suite, "preset": self.preset, "variant": self.rl.variant}
+        if not path.exists():
+            return {**want, "stages": {}, "created": time.strftime("%Y-%m-%d %H:%M:%S")}
+        state = read_json(path)
+        for key, value in want.items():
+            if state.get(key) != value:
+                raise ValueError(
+                    f"{self.out} holds a run with {key}={state.get(key)!r}, not {value!r}; "
+                    "choose another --out"
+                )
+        return state
+
+    def _save_state(self) -> None:
+        atomic_write_json(self.out / "run.json", self.state)
+
+    def done(self, stage: str) -> bool:
+        return bool(self.state["stages"].get(stage, {}).get("done"))
+
+    def execute(
+        self,
+        progress: Progress | None = None,
+        log: Callable[[str], None] = print,
+        until: str | None = None,
+    ) -> dict:
+        """Runs every stage not yet done (up to and including `until`); returns run.json."""
+        if until is not None and until not in STAGES:
+            raise ValueError(f"unknown stage {until!r}; stages: {', '.join(STAGES)}")
+        self.out.mkdir(parents=True, exist_ok=True)
+        self._save_state()
+        for stage in STAGES:
+            if self.done(stage):
+                log(f"[{stage}] done already, skipped")
+            else:
+                t0 = time.perf_counter()
+                log(f"[{stage}] ...")
+                note = getattr(self, f"_stage_{stage}")(progress or (lambda *_: None))
+                seconds = time.perf_counter() - t0
+                self.state["stages"][stage] = {"done": True, "seconds": round(seconds, 1)}
+                self._save_state()
+                log(f"[{stage}] {note} ({seconds:.0f} s)")
+            if stage == until:
+                break
+        return self.state
+
+    # ---- stages ----
+    def _demo_files(self) -> list[Path]:
+        from hiroc.data import task_path
+
+        files = [task_path(self.out / "data", self.suite, t) for t in self.run.task_ids]
+        return [f for f in files if f.exists()]
+
+    def _stage_demos(self, progress: Progress) -> str:
+        from hiroc.data import generate
+
+        total = self.run.demos_per_task * len(self.run.task_ids)
+        made = [0]
+
+        def advance(k: int) -> None:
+            made[0] += k
+            progress("demos", made[0], total)
+
+        report = generate(
+            self.suite,
+            self.run.demos_per_task,
+            self.out / "data",
+            self.run.task_ids,
+            self.run.camera_size,
+            progress=advance,
+        )
+        if not self._demo_files():
+            raise RuntimeError("the expert solved none of the tasks; no demos to train on")
+        short = [t for t, v in report.tasks.items() if v["demos"] < self.run.demos_per_task]
+        return f"{report.demos} demos" + (f" (tasks {short} fell short)" if short else "")
+
+    def _plan_samples(self) -> list:
+        from hiroc.data import load_task_demos, planner_samples
+
+        return [
+            s
+            for f in self._demo_files()
+            for s in planner_samples(load_task_demos(f), self.rl.replan_every)
+        ]
+
+    def _stage_planner_data(self, progress: Progress) -> str:
+        from hiroc.data import build_planner_dataset
+
+        counts = build_planner_dataset(self._demo_files(), self.out / "plan", self.rl.replan_every)
+        return f"{counts['samples']} planner samples"
+
+    def _stage_planner(self, progress: Progress) -> str:
+        from hiroc.train import train_planner
+
+        cfg = self.planner_cfg
+        _, _, losses = train_planner(
+            self._plan_samples(),
+            cfg,
+            run_dir=self.out / "planner",
+            checkpoint_every=100,
+            progress=lambda step, loss: progress("planner", step + 1, cfg.steps),
+        )
+        return f"loss {losses[0]:.3f} -> {losses[-1]:.3f}" if losses else "trained"
+
+    def _stage_planner_cv(self, progress: Progress) -> str:
+        from hiroc.data import load_task_demos
+        from hiroc.train.planner_eval import cross_validate_planner, episode_lengths
+
+        folds = self.run.planner_cv_folds
+        if folds == 0:
+            return "skipped (planner_cv_folds: 0)"
+        lengths = episode_lengths([load_task_demos(f, images=False) for f in self._demo_files()])
+        steps = self.planner_cfg.steps
+        result = cross_validate_planner(
+            self._plan_samples(),
+            lengths,
+            self.planner_cfg,
+            folds=folds,
+            progress=lambda fold, step, loss: progress(
+                "planner_cv", fold * steps + step, folds * steps
+            ),
+        )
+        atomic_write_json(self.out / "planner_cv.json", result)
+        mix = result["buckets"]["mix"]
+        return f"next-subgoal accuracy {100 * mix['exact_accuracy']:.1f}% over {folds} folds"
+
+    def _stage_executor(self, progress: Progress) -> str:
+        from hiroc.data import ExecutorDataset
+        from hiroc.tokenizer import ActionTokenizer
+        from hiroc.train import train_executor
+
+        files = self._demo_files()
+        action_tok = ActionTokenizer.load(files[0].parent / "action_stats.json")
+        cfg = self.executor_cfg
+        _, _, losses = train_executor(
+            ExecutorDataset(files, self.rl.executor_conditioning),
+            action_tok,
+            cfg,
+            run_dir=self.out / "executor",
+            checkpoint_every=100,
+            progress=lambda step, loss: progress("executor", step + 1, cfg.steps),
+        )
+        return (
+            f"{self.rl.executor_conditioning}-conditioned, loss {losses[0]:.3f} -> {losses[-1]:.3f}"
+        )
+
+    def models(self, executor_dir: Path):
+        """The executor in `executor_dir` and, when the variant uses one, the planner."""
+        from hiroc.train.trained import load_executor, load_planner
+
+        planner = load_planner(self.out / "planner") if self.rl.uses_planner else None
+        return load_executor(executor_dir), planner
+
+    def _stage_rl(self, progress: Progress) -> str:
+        from hiroc.rl.trainer import train_rl
+
+        executor, planner = self.models(self.out / "executor")
+        history = train_rl(
+            self.suite,
+            executor,
+            planner,
+            self.rl,
+            self.out / "rl",
+            progress=lambda epoch, row: progress("rl", epoch + 1, self.rl.epochs),
+        )
+        last = history[-1]
+        return f"{len(history)} epochs, rollout success {100 * last['rollout/success']:.1f}%"
+
+    def _stage_eval(self, progress: Progress) -> str:
+        from hiroc.evaluation import evaluate_policy, perturbation_eval
+
+        notes = []
+        for name, folder in (("executor", "executor"), ("system", "rl")):
+            executor, planner = self.models(self.out / folder)
+            result = evaluate_policy(
+                self.suite, executor, planner, self.rl, self.run.task_ids, self.run.eval_trials
+            )
+            result["kind"] = name
+            atomic_write_json(self.out / "eval" / f"{name}.json", result)
+            notes.append(f"{name} {100 * result['average']:.1f}%")
+            progress("eval", len(notes), 2)
+        if self.run.perturbations:
+            executor, planner = self.models(self.out / "rl")
+            result = perturbation_eval(
+                self.suite,
+                executor,
+                planner,
+                self.rl,
+                self.run.task_ids,
+                self.run.eval_trials,
+                self.run.perturbations,
+            )
+            atomic_write_json(self.out / "eval" / "system_perturb.json", result)
+            notes.append(f"{len(self.run.perturbations)} perturbations")
+        return ", ".join(notes)
+
+    def _stage_media(self, progress: Progress) -> str:
+        from hiroc.evaluation import case_study, record_episode
+
+        if not self.run.videos:
+            return "skipped (videos: false)"
+        executor, planner = self.models(self.out / "rl")
+        system = read_json(self.out / "eval" / "system.json")
+        written = []
+        picks = {}
+        for task in system["tasks"]:
+            for init, ok in enumerate(task["episodes"]):
+                picks.setdefault("success" if ok else "failure", (task["task_id"], init))
+        for outcome, (task_id, init) in sorted(picks.items()):
+            path = self.out / "videos" / f"{self.suite}_task{task_id}_{outcome}.mp4"
+            episode = record_episode(self.suite, executor, planner, self.rl, task_id, init, path)
+            written.append(path.name)
+            if outcome == "success" or "success" not in picks:
+                case_study(episode, self.out / "case_study.png")
+        return ", ".join(written)
+
+    def _stage_report(self, progress: Progress) -> str:
+        from hiroc.report import write_report
+
+        return str(write_report(self.out))

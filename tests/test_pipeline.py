@@ -1,0 +1,80 @@
+"""`hiroc run` end to end on a micro preset, resuming after a stop, and `hiroc eval`."""
+
+import json
+
+import pytest
+
+from hiroc.cli import main
+from hiroc.pipeline import STAGES, Run
+
+MICRO = """
+planner: {model: {d_model: 32, n_layers: 1, n_heads: 2}, steps: 3, batch_size: 8}
+executor: {model: {d_model: 32, n_layers: 1, n_heads: 2}, steps: 3, batch_size: 8}
+rl: {epochs: 1, num_envs: 4, group_size: 2, replan_every: 2, max_steps: 34, num_noop: 2,
+     minibatches: 1, eval_every: 1, eval_trials: 1, dynamic_sampling: "off"}
+run: {demos_per_task: 2, camera_size: 32, task_ids: [0, 1], planner_cv_folds: 2,
+      eval_trials: 2, perturbations: ["light:2"]}
+"""
+
+
+@pytest.fixture(scope="module")
+def micro_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("run")
+    preset = root / "micro.yaml"
+    preset.write_text(MICRO)
+    out = root / "run"
+    argv = ["run", "--suite", "spatial", "--preset", str(preset), "--out", str(out)]
+    assert main([*argv, "--until", "planner"]) == 0  # a run stopped part-way ...
+    state = json.loads((out / "run.json").read_text())
+    assert list(state["stages"]) == ["demos", "planner_data", "planner"]
+    assert main(argv) == 0  # ... continues where it stopped
+    return preset, out, argv
+
+
+def test_every_stage_runs_and_leaves_its_outputs(micro_run):
+    _, out, _ = micro_run
+    state = json.loads((out / "run.json").read_text())
+    assert list(state["stages"]) == list(STAGES)
+    assert all(s["done"] for s in state["stages"].values())
+    for path in ("data", "plan/plan.json", "planner/checkpoint", "planner_cv.json",
+                 "executor/checkpoint", "rl/checkpoint", "rl/metrics.jsonl",
+                 "eval/executor.json", "eval/system.json", "eval/system_perturb.json",
+                 "case_study.png", "report.md", "report.html"):  # fmt: skip
+        assert (out / path).exists(), path
+    system = json.loads((out / "eval/system.json").read_text())
+    assert [t["trials"] for t in system["tasks"]] == [2, 2]
+    assert 0 <= system["average"] <= 1
+    assert list(json.loads((out / "eval/system_perturb.json").read_text())["perturbations"]) == [
+        "light"
+    ]
+    videos = sorted(p.name for p in (out / "videos").glob("*.mp4"))
+    assert videos and all(v.startswith("spatial_task") for v in videos)
+    report = (out / "report.md").read_text()
+    assert "spatial" in report and "case_study.png" in report
+
+
+def test_a_finished_run_skips_every_stage(micro_run, capsys):
+    _, out, argv = micro_run
+    before = (out / "run.json").read_text()
+    assert main(argv) == 0
+    assert capsys.readouterr().out.count("done already, skipped") == len(STAGES)
+    assert (out / "run.json").read_text() == before
+
+
+def test_a_run_folder_keeps_its_settings(micro_run, tmp_path):
+    preset, out, _ = micro_run
+    with pytest.raises(ValueError, match="suite='spatial'"):
+        Run(out, "goal", str(preset))
+    assert main(["run", "--suite", "goal", "--preset", str(preset), "--out", str(out)]) == 2
+
+
+def test_eval_commands(micro_run, capsys):
+    _, out, _ = micro_run
+    assert main(["eval", "system", "--run", str(out), "--trials", "1"]) == 0
+    table = capsys.readouterr().out
+    assert "| system |" in table and "task 1" in table
+    assert json.loads((out / "eval/system.json").read_text())["trials_per_task"] == 1
+    assert main(["eval", "planner", "--data", str(out / "data"), "--folds", "2",
+                 "--config", str(micro_run[0]), "--replan-every", "2"]) == 0  # fmt: skip
+    assert "mix" in capsys.readouterr().out
+    assert main(["eval", "executor", "--run", str(out / "nothing")]) == 2
