@@ -52,6 +52,7 @@ else
 fi
 say "installing build tools"
 pip_install "scikit-build-core>=0.10" "pybind11>=2.12" "cmake>=3.18" ninja
-say "building and installing hiroc (editable, with dev extras)"
-pip_install --no-build-isolation -e ".[dev]"
+say "building and installing hiroc (editable, with the dev and hf extras)"
+# torch pinned again so no extra (transformers, peft) can swap in another build
+pip_install --no-build-isolation -e ".[dev,hf]" torch==2.13.0
 say "done: $("$PYTHON" -m hiroc --version)"

@@ -302,3 +302,28 @@ def test_two_gloo_ranks_match_one_process(runs, tmp_path):
         one = torch.load(tmp_path / f"w1_r0_s{step}.pt")
         assert torch.equal(r0, r1)  # identical parameters on every rank after each step
         torch.testing.assert_close(r0, one, atol=2e-5, rtol=1e-4)  # = one process, whole batch
+
+
+@pytest.mark.slow
+def test_torchrun_two_ranks_runs_the_cli(runs, tmp_path):
+    import subprocess
+    import sys
+
+    preset = tmp_path / "p.yaml"
+    preset.write_text(
+        "rl: {task_ids: [0, 1], epochs: 2, num_envs: 2, group_size: 2, max_steps: 18,"
+        " num_noop: 2, minibatches: 1, dynamic_sampling: 'off'}\n"
+    )
+    out = tmp_path / "ddp"
+    cmd = [
+        sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
+        "-m", "hiroc", "rl", "--suite", "spatial", "--config", str(preset),
+        "--executor", str(runs / "subgoal"), "--planner", str(runs / "planner"), "--out", str(out),
+    ]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "2 epochs on 2 rank(s)" in res.stdout
+    rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == [0, 1]
+    assert rows[0]["rollout/groups_kept"] == 2  # one group per rank, both counted

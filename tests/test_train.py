@@ -1,5 +1,7 @@
 """Training runs: presets, checkpoints written whole, and a killed run that resumes exactly."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -90,3 +92,40 @@ def test_cli_trains_both_models(demos, tmp_path, capsys):
         == 2
     )
     assert np.isfinite(load_checkpoint(tmp_path / "p")["losses"]).all()
+
+
+def test_sft_logs_metrics_and_tensorboard(demos, tmp_path):
+    samples = planner_samples(load_task_demos(task_path(demos, "spatial", 0)), replan_every=2)
+    cfg = PlannerSftConfig(model=PlannerConfig(d_model=32, n_layers=1, n_heads=2), steps=20)
+    train_planner(samples, cfg, run_dir=tmp_path)
+    rows = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [10, 20] and all("loss" in r and "lr" in r for r in rows)
+    assert list((tmp_path / "tb").glob("events.*"))
+
+
+def _sft_rank(rank: int, world: int, port: int, demos: str, out: str) -> None:
+    import os
+
+    import torch.distributed as dist
+
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo", rank=rank, world_size=world)
+    samples = planner_samples(load_task_demos(task_path(demos, "spatial", 0)), replan_every=2)
+    cfg = PlannerSftConfig(model=PlannerConfig(d_model=32, n_layers=1, n_heads=2), steps=4)
+    model, _, _ = train_planner(samples, cfg)
+    torch.save(torch.cat([p.detach().flatten() for p in model.parameters()]), f"{out}/{rank}.pt")
+    dist.destroy_process_group()
+
+
+@pytest.mark.slow
+def test_sft_under_two_gloo_ranks_keeps_the_ranks_in_step(demos, tmp_path):
+    import socket
+
+    import torch.multiprocessing as mp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    mp.spawn(_sft_rank, args=(2, port, str(demos), str(tmp_path)), nprocs=2)
+    assert torch.equal(torch.load(tmp_path / "0.pt"), torch.load(tmp_path / "1.pt"))

@@ -205,7 +205,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     """Supervised fine-tuning of a built-in model on demo files: the planner on D_plan (next
     subgoal, Eq. 1) or the executor on D_exe (8x7 action tokens, Eq. 2; --conditioning subgoal
     for HiRoC's alignment, instruction for the flat baseline). Checkpoints go to OUT/checkpoint/;
-    run the same command again to resume a killed run."""
+    run the same command again to resume a killed run. Logs go to OUT/metrics.jsonl and OUT/tb/;
+    under torchrun every rank trains on its own batches and the gradients are averaged."""
     import dataclasses
     from pathlib import Path
 
@@ -220,19 +221,37 @@ def _cmd_train(args: argparse.Namespace) -> int:
     cfg = load_preset(args.config, args.model)
     if args.steps is not None:
         cfg = dataclasses.replace(cfg, steps=args.steps)
-    with _progress(cfg.steps, "step") as advance:
+    with _distributed(args.device) as (rank, _), _progress(cfg.steps, "step", rank == 0) as advance:
 
         def progress(step: int, loss: float) -> None:
             advance(1)
 
-        if args.model == "planner":
-            samples = [s for f in files for s in planner_samples(load_task_demos(f))]
+        if args.model == "planner" and args.backend == "qwen2_5_vl":
+            from hiroc.models.qwen_planner import train_qwen_planner
+
+            if not args.model_path:
+                raise ValueError("--backend qwen2_5_vl needs --model-path (a local model folder)")
+            samples = [
+                s for f in files for s in planner_samples(load_task_demos(f), args.replan_every)
+            ]
+            train_qwen_planner(
+                samples, args.model_path, args.out, cfg.steps, progress=progress,
+                device=args.device, checkpoint_every=args.checkpoint_every,
+            )  # fmt: skip
+            losses = json.loads((Path(args.out) / "checkpoint" / "trainer.json").read_text())[
+                "losses"
+            ]
+        elif args.model == "planner":
+            samples = [
+                s for f in files for s in planner_samples(load_task_demos(f), args.replan_every)
+            ]
             _, _, losses = train_planner(
                 samples,
                 cfg,
                 run_dir=args.out,
                 checkpoint_every=args.checkpoint_every,
                 progress=progress,
+                device=args.device,
             )
         else:
             stats = sorted({f.parent / "action_stats.json" for f in files})
@@ -247,6 +266,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 run_dir=args.out,
                 checkpoint_every=args.checkpoint_every,
                 progress=progress,
+                device=args.device,
             )
     if not losses:
         print("nothing to train")
@@ -577,6 +597,20 @@ def build_parser() -> argparse.ArgumentParser:
         default=100,
         help="steps between checkpoints (default 100; always at the end)",
     )
+    p.add_argument("--device", default="cpu", help="torch device (default cpu; cuda: bf16)")
+    p.add_argument(
+        "--replan-every",
+        type=int,
+        default=20,
+        help="planner: policy calls between the sampled queries (default 20; match hiroc rl)",
+    )
+    p.add_argument(
+        "--backend",
+        choices=("builtin", "qwen2_5_vl"),
+        default="builtin",
+        help="planner: the built-in model, or Qwen2.5-VL + LoRA (pip install hiroc[hf])",
+    )
+    p.add_argument("--model-path", metavar="DIR", help="qwen2_5_vl: the local model folder")
     p.set_defaults(func=_cmd_train)
 
     from hiroc.rl.config import VARIANTS

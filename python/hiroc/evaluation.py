@@ -11,6 +11,7 @@ Results are JSON-able dicts in the layout `hiroc.report` reads:
 from __future__ import annotations
 
 import io
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -131,11 +132,10 @@ def case_study(episode: Episode, path: str | Path, max_frames: int = 6) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    starts = [
-        k for k in range(1, len(episode.captions)) if episode.captions[k] != episode.captions[k - 1]
-    ]
+    caps = episode.captions
+    starts = [k for k in range(1, len(caps)) if caps[k] and caps[k] != caps[k - 1]]
     picks = (starts + [len(episode.frames) - 1])[:max_frames]
-    fig = Figure(figsize=(2.2 * len(picks), 2.9))
+    fig = Figure(figsize=(2.4 * len(picks), 3.2))
     FigureCanvasAgg(fig)
     outcome = "success" if episode.success else "failure"
     fig.suptitle(f"{episode.instruction} ({outcome})", fontsize=9)
@@ -144,8 +144,8 @@ def case_study(episode: Episode, path: str | Path, max_frames: int = 6) -> Path:
         ax.imshow(episode.frames[k])
         ax.set_axis_off()
         ax.set_title(f"step {k}", fontsize=8)
-        ax.text(0.5, -0.08, episode.captions[k], transform=ax.transAxes, ha="center", va="top",
-                fontsize=8, wrap=True)  # fmt: skip
+        caption = "\n".join(textwrap.wrap(caps[k], 24))
+        ax.text(0.5, -0.06, caption, transform=ax.transAxes, ha="center", va="top", fontsize=8)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
     return atomic_write_bytes(path, buf.getvalue())

@@ -107,7 +107,7 @@ class Run:
         return self.state
 
     # ---- stages ----
-    def _demo_files(self) -> list[Path]:
+    def demo_files(self) -> list[Path]:
         from hiroc.data import task_path
 
         files = [task_path(self.out / "data", self.suite, t) for t in self.run.task_ids]
@@ -131,7 +131,7 @@ class Run:
             self.run.camera_size,
             progress=advance,
         )
-        if not self._demo_files():
+        if not self.demo_files():
             raise RuntimeError("the expert solved none of the tasks; no demos to train on")
         short = [t for t, v in report.tasks.items() if v["demos"] < self.run.demos_per_task]
         return f"{report.demos} demos" + (f" (tasks {short} fell short)" if short else "")
@@ -141,14 +141,14 @@ class Run:
 
         return [
             s
-            for f in self._demo_files()
+            for f in self.demo_files()
             for s in planner_samples(load_task_demos(f), self.rl.replan_every)
         ]
 
     def _stage_planner_data(self, progress: Progress) -> str:
         from hiroc.data import build_planner_dataset
 
-        counts = build_planner_dataset(self._demo_files(), self.out / "plan", self.rl.replan_every)
+        counts = build_planner_dataset(self.demo_files(), self.out / "plan", self.rl.replan_every)
         return f"{counts['samples']} planner samples"
 
     def _stage_planner(self, progress: Progress) -> str:
@@ -171,7 +171,7 @@ class Run:
         folds = self.run.planner_cv_folds
         if folds == 0:
             return "skipped (planner_cv_folds: 0)"
-        lengths = episode_lengths([load_task_demos(f, images=False) for f in self._demo_files()])
+        lengths = episode_lengths([load_task_demos(f, images=False) for f in self.demo_files()])
         steps = self.planner_cfg.steps
         result = cross_validate_planner(
             self._plan_samples(),
@@ -191,7 +191,7 @@ class Run:
         from hiroc.tokenizer import ActionTokenizer
         from hiroc.train import train_executor
 
-        files = self._demo_files()
+        files = self.demo_files()
         action_tok = ActionTokenizer.load(files[0].parent / "action_stats.json")
         cfg = self.executor_cfg
         _, _, losses = train_executor(

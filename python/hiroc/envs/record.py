@@ -62,6 +62,7 @@ def record_expert(
     expert.reset()
     pool = EnvPool(suite, [task_id], camera_size=size, cameras=cameras)
     plan = world.spec.subgoals
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     writer = _core.VideoWriter(str(path), size, size * len(cameras), fps)
 
     def frame(caption: str) -> None:

@@ -7,7 +7,8 @@ one 8-action chunk for all live envs, in one batch, and the pool steps only the 
 
 Recorded per trajectory i (the quantities of the paper's advantage):
     R_i  success (0/1: LIBERO's sparse reward summed over the episode)
-    S_i  subgoal score: the fraction of the task's subgoals the tracker saw completed
+    S_i  subgoal score: the fraction of the task's subgoals the tracker saw completed (1 on
+         success)
     K_i  subgoals recorded: distinct consecutive subgoals the planner issued (without a planner:
          the subgoals completed)
     L_i  length in policy calls (the unit the RL config fixes for the weights)
@@ -156,7 +157,7 @@ class RolloutWorker:
             if video:
                 for i in np.flatnonzero(live):
                     frames[i, steps[i] + 1] = obs["agentview_image"][i]
-                    captions[i].append(current[i])
+                    captions[i].append(current[i] if acting else "")  # no text in the no-ops
             steps[live] += 1
             success[live & term[:n]] = True
             done_count[:] = (info["subgoal_done_steps"][:n] >= 0).sum(1)
@@ -168,9 +169,11 @@ class RolloutWorker:
             for c in captions:
                 c.append("")
         noop = np.tile(NOOP, (self.num_envs, 1))
+        acting = False
         for _ in range(cfg.num_noop):
             if alive.any():
                 step(noop)
+        acting = True
 
         h = ex.image_size
         call_mask = np.zeros((n, calls), bool)
@@ -200,7 +203,7 @@ class RolloutWorker:
                         for i in idx
                     ]
                     views = torch.as_tensor(
-                        np.stack([obs[f"{c}_image"][idx] for c in PLANNER_CAMERAS], 1)
+                        np.stack([obs[f"{cam}_image"][idx] for cam in PLANNER_CAMERAS], 1)
                     )
                     said = self.planner.model.generate(views, prompts, self.planner.tokenizer)
                 for i, text in zip(idx, said):
@@ -248,7 +251,7 @@ class RolloutWorker:
             task_ids=np.asarray(task_ids, np.int64),
             init_states=np.asarray(init_states, np.int64),
             success=success,
-            subgoal_score=done_count / n_sub,
+            subgoal_score=np.where(success, 1.0, done_count / n_sub),
             num_subgoals=np.asarray(k, np.float64),
             calls=call_mask.sum(1),
             steps=steps,

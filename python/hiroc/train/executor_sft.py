@@ -34,6 +34,7 @@ def train_executor(
     run_dir: str | os.PathLike | None = None,
     checkpoint_every: int = 0,
     progress: Callable[[int, float], None] | None = None,
+    device: str = "cpu",
 ) -> tuple[ExecutorModel, TextTokenizer, list[float]]:
     cfg = cfg or ExecutorSftConfig()
     if len(dataset) == 0:
@@ -55,6 +56,7 @@ def train_executor(
         run_dir,
         checkpoint_every,
         progress=progress,
+        device=device,
         extra={
             "kind": "executor",
             "tokenizer": tok.to_json(),

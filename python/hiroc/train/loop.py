@@ -93,6 +93,17 @@ def load_checkpoint(run_dir: str | os.PathLike) -> dict | None:
     return state
 
 
+def _world() -> tuple[int, int]:
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+LOG_EVERY = 10  # steps between metrics.jsonl / TensorBoard rows
+
+
 def fit(
     model: torch.nn.Module,
     make_batch: Callable[[np.random.Generator], dict],
@@ -101,10 +112,20 @@ def fit(
     checkpoint_every: int = 0,
     extra: dict | None = None,
     progress: Callable[[int, float], None] | None = None,
+    device: str = "cpu",
 ) -> list[float]:
     """Trains `model` for cfg.steps, resuming from `run_dir`'s checkpoint when there is one;
-    returns every step's loss."""
+    returns every step's loss (this rank's). On CUDA the forward runs under bf16 autocast.
+    Under torchrun every rank draws its own batch and the gradients are averaged over ranks
+    (DDP's semantics), so N ranks train on N times the batch; rank 0 writes the checkpoints
+    and the logs (RUN/metrics.jsonl, RUN/tb/)."""
+    import torch.distributed as dist
+
+    from hiroc.utils.metrics import MetricsLogger
+
+    rank, world = _world()
     torch.manual_seed(cfg.seed)
+    model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     losses: list[float] = []
     start = 0
@@ -112,23 +133,40 @@ def fit(
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         start, losses = int(state["step"]), list(state["losses"])
+    history = [{"step": k + 1, "loss": v} for k, v in enumerate(losses) if (k + 1) % LOG_EVERY == 0]
+    logger = MetricsLogger(run_dir or ".", history, enabled=rank == 0 and run_dir is not None)
+    cuda = device.startswith("cuda")
     model.train()
     for step in range(start, cfg.steps):
-        batch = make_batch(np.random.default_rng([cfg.seed, step]))
+        seed = [cfg.seed, step] if world == 1 else [cfg.seed, step, rank]
+        batch = make_batch(np.random.default_rng(seed))
+        batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
+        lr = cosine_lr(step, cfg.lr, cfg.warmup, cfg.steps)
         for group in opt.param_groups:
-            group["lr"] = cosine_lr(step, cfg.lr, cfg.warmup, cfg.steps)
-        loss = model.loss(batch)
+            group["lr"] = lr
+        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=cuda):
+            loss = model.loss(batch)
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        if world > 1:
+            for p in model.parameters():
+                if p.grad is not None:
+                    dist.all_reduce(p.grad)
+                    p.grad /= world
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         opt.step()
         losses.append(loss.item())
         if progress:
             progress(step, losses[-1])
         done = step + 1
-        if run_dir is not None and (
-            done == cfg.steps or (checkpoint_every and done % checkpoint_every == 0)
+        if done % LOG_EVERY == 0:
+            logger.log({"step": done, "loss": losses[-1], "lr": lr})
+        if (
+            rank == 0
+            and run_dir is not None
+            and (done == cfg.steps or (checkpoint_every and done % checkpoint_every == 0))
         ):
             save_checkpoint(run_dir, model, opt, done, losses, cfg, extra)
+    logger.close()
     model.eval()
     return losses

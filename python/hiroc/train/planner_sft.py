@@ -32,6 +32,7 @@ def train_planner(
     run_dir: str | os.PathLike | None = None,
     checkpoint_every: int = 0,
     progress: Callable[[int, float], None] | None = None,
+    device: str = "cpu",
 ) -> tuple[PlannerModel, TextTokenizer, list[float]]:
     """Trains a planner on `samples` (resuming from `run_dir`'s checkpoint if there is one);
     returns it, its tokenizer and every step's loss."""
@@ -60,6 +61,7 @@ def train_planner(
         run_dir,
         checkpoint_every,
         progress=progress,
+        device=device,
         extra={"kind": "planner", "tokenizer": tok.to_json(), "image_size": int(images.shape[-2])},
     )
     return model, tok, losses

@@ -43,7 +43,14 @@ def _state(run_dir: str | os.PathLike, kind: str) -> dict:
     return state
 
 
-def load_planner(run_dir: str | os.PathLike) -> TrainedPlanner:
+def load_planner(run_dir: str | os.PathLike, device: str = "cpu") -> TrainedPlanner:
+    """The built-in planner, or a Qwen2.5-VL + LoRA one (`hiroc[hf]`), whichever was trained."""
+    from hiroc.models.qwen_planner import BACKEND, checkpoint_backend
+
+    if checkpoint_backend(run_dir) == BACKEND:
+        from hiroc.models.qwen_planner import load_qwen_planner
+
+        return load_qwen_planner(run_dir, device=device)
     state = _state(run_dir, "planner")
     tok = TextTokenizer.from_json(state["tokenizer"])
     model = PlannerModel(PlannerConfig(**state["config"]["model"]), tok.vocab_size)

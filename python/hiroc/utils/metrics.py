@@ -25,21 +25,26 @@ class MetricsLogger:
             from torch.utils.tensorboard import SummaryWriter
         except ImportError:  # tensorboard is optional
             return
-        start = int(history[-1]["epoch"]) + 1 if history else 0
+        start = _index(history[-1]) + 1 if history else 0
         self._tb = SummaryWriter(str(Path(run_dir) / "tb"), purge_step=start)
 
     def log(self, row: dict) -> None:
-        """row: {"epoch": int, "<group>/<name>": float, ...}."""
+        """row: {"epoch" or "step": int, "<group>/<name>": float, ...}."""
         if not self.enabled:
             return
+        key = "step" if "step" in row else "epoch"  # SFT rows count steps, RL rows epochs
         with open(self.path, "a") as f:
             f.write(json.dumps(row) + "\n")
         if self._tb is not None:
-            for key, value in row.items():
-                if key != "epoch" and isinstance(value, (int, float)):
-                    self._tb.add_scalar(key, value, row["epoch"])
+            for name, value in row.items():
+                if name != key and isinstance(value, (int, float)):
+                    self._tb.add_scalar(name, value, _index(row))
             self._tb.flush()
 
     def close(self) -> None:
         if self._tb is not None:
             self._tb.close()
+
+
+def _index(row: dict) -> int:
+    return int(row["step"] if "step" in row else row["epoch"])

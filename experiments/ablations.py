@@ -1,0 +1,130 @@
+"""RL variants from the same SFT checkpoints, and their learning curves (the paper's ablation and
+cold-start figures). Reuses a `hiroc run` folder's demos, planner and executor, trains the flat
+(instruction) executor where a variant needs it, runs each variant's RL into
+RUN/ablations/<variant>/, and writes docs/results/<name>.md and <name>.png.
+
+    python experiments/ablations.py --run runs/tiny --name object_tiny \\
+        --variants hiroc no-planner no-local no-global --epochs 8
+    python experiments/ablations.py --run runs/spatial --name coldstart_spatial \\
+        --variants hiroc no-align
+
+Each variant uses the run's preset (`rl` section) with --epochs and --eval-every overriding it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def flat_executor(run) -> Path:
+    """The instruction-conditioned executor, SFT'd like the subgoal one (same preset)."""
+    from hiroc.data import ExecutorDataset
+    from hiroc.tokenizer import ActionTokenizer
+    from hiroc.train import train_executor
+
+    out = run.out / "executor_flat"
+    files = run.demo_files()
+    tok = ActionTokenizer.load(files[0].parent / "action_stats.json")
+    train_executor(ExecutorDataset(files, "instruction"), tok, run.executor_cfg, run_dir=out)
+    return out
+
+
+def run_variant(run, variant: str, epochs: int, eval_every: int) -> list[dict]:
+    from hiroc.rl.trainer import train_rl
+    from hiroc.train.trained import load_executor, load_planner
+
+    cfg = dataclasses.replace(run.rl, variant=variant, epochs=epochs, eval_every=eval_every)
+    folder = run.out / (
+        "executor_flat" if cfg.executor_conditioning == "instruction" else "executor"
+    )
+    if not (folder / "checkpoint").exists():
+        flat_executor(run)
+    planner = load_planner(run.out / "planner") if cfg.uses_planner else None
+    t0 = time.perf_counter()
+
+    def progress(epoch: int, row: dict) -> None:
+        print(
+            f"  {variant} epoch {epoch}: rollout success {row['rollout/success']:.3f}", flush=True
+        )
+
+    out = run.out / "ablations" / variant
+    history = train_rl(run.suite, load_executor(folder), planner, cfg, out, progress=progress)
+    print(f"{variant}: {time.perf_counter() - t0:.0f} s")
+    return history
+
+
+def plot(curves: dict[str, list[dict]], path: Path, title: str) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 3.6))
+    FigureCanvasAgg(fig)
+    for n, (key, label) in enumerate(
+        (
+            ("rollout/success", "rollout success"),
+            ("rollout/subgoal_completion", "subgoal completion"),
+            ("eval/success", "eval success (greedy)"),
+        )  # fmt: skip
+    ):
+        ax = fig.add_subplot(1, 3, n + 1)
+        for variant, hist in curves.items():
+            pts = [(h["env_steps"], 100 * h[key]) for h in hist if key in h]
+            if pts:
+                ax.plot(*zip(*pts), marker="o", ms=3, label=variant)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(f"{label} (%)")
+        ax.grid(alpha=0.3)
+    fig.axes[0].legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--run", required=True, help="a finished (at least up to 'executor') hiroc run")
+    p.add_argument("--name", required=True, help="results name: docs/results/NAME.{md,png}")
+    p.add_argument(
+        "--variants", nargs="+", default=["hiroc", "no-planner", "no-local", "no-global"]
+    )
+    p.add_argument("--epochs", type=int, default=8)
+    p.add_argument("--eval-every", type=int, default=4)
+    args = p.parse_args()
+    from hiroc.pipeline import Run
+    from hiroc.utils.io import read_json
+
+    state = read_json(Path(args.run) / "run.json")
+    run = Run(args.run, state["suite"], state["preset"], state["variant"])
+    curves = {v: run_variant(run, v, args.epochs, args.eval_every) for v in args.variants}
+    results = ROOT / "docs" / "results"
+    results.mkdir(parents=True, exist_ok=True)
+    title = (f"{run.suite}, tasks {run.run.task_ids}, preset {run.preset}: "
+             f"{run.rl.num_envs} envs x {args.epochs} epochs")  # fmt: skip
+    plot(curves, results / f"{args.name}.png", title)
+    rows = ["| variant | first rollout success | last rollout success | last subgoal completion "
+            "| eval success (last) | env steps |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for v, hist in curves.items():
+        evals = [h["eval/success"] for h in hist if "eval/success" in h]
+        first, last = hist[0], hist[-1]
+        rows.append(
+            f"| {v} | {100 * first['rollout/success']:.1f}% "
+            f"| {100 * last['rollout/success']:.1f}% "
+            f"| {100 * last['rollout/subgoal_completion']:.1f}% "
+            f"| {f'{100 * evals[-1]:.1f}%' if evals else '-'} | {last['env_steps']} |"
+        )
+    (results / f"{args.name}.json").write_text(json.dumps(curves, indent=1))
+    (results / f"{args.name}.md").write_text(
+        f"# {args.name}\n\n{title}.\n\n![curves]({args.name}.png)\n\n" + "\n".join(rows) + "\n"
+    )
+    print("\n".join(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

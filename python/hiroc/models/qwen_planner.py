@@ -1,0 +1,615 @@
+"""A Hugging Face planner backend: Qwen2.5-VL fine-tuned with LoRA (peft) on D_plan, the same
+planner samples the built-in planner trains on, and usable in the RL loop in its place.
+
+    build_tiny_qwen("models/tiny-qwen")                     # offline, random weights (tests, demos)
+    planner = train_qwen_planner(samples, "models/Qwen2.5-VL-3B-Instruct", "runs/qwen", steps=500)
+    trained = load_qwen_planner("runs/qwen")                # a TrainedPlanner
+    trained.model.generate(views, prompts)                  # views (B, 2, H, W, 3) uint8
+
+The model is read only from a local folder (`local_files_only`): nothing is downloaded. The user
+turn is the chat template with both frames (PLANNER_CAMERAS order) as image content followed by
+the prompt's text without its `<image>` tags; the answer is the subgoal then `<|im_end|>`. LoRA
+(r 8, alpha 16, no dropout) adapts only the language model's q/k/v/o projections; the vision tower
+and everything else stay frozen. The checkpoint, RUN/checkpoint/, holds the adapter (peft's
+adapter_config.json + adapter_model.safetensors), optimizer.pt and trainer.json (kind "planner",
+backend "qwen2_5_vl", model_path, image_size, step, losses); a run with a checkpoint resumes.
+
+Images go through the model folder's own image processor and tokenizer (not the
+Qwen2_5_VLProcessor class, which in transformers 5 insists on a torchvision video processor), and
+the `<|image_pad|>` expansion and the multimodal token types are computed here the way that
+processor does.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import inspect
+import json
+import os
+import shutil
+import warnings
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+BACKEND = "qwen2_5_vl"
+MAX_NEW_TOKENS = 24
+IMAGE_TAG = "<image>"  # the planner prompt's per-camera tag (hiroc.data.planner_data)
+SPECIAL_TOKENS = (
+    "<|endoftext|>",
+    "<|im_start|>",
+    "<|im_end|>",
+    "<|vision_start|>",
+    "<|vision_end|>",
+    "<|image_pad|>",
+    "<|video_pad|>",
+)
+# Qwen2.5-VL-Instruct's chat template (images and text in a content list; the default system turn)
+CHAT_TEMPLATE = (
+    "{% for message in messages %}"
+    "{% if loop.first and message['role'] != 'system' %}"
+    "<|im_start|>system\nYou are a helpful assistant.<|im_end|>\n{% endif %}"
+    "<|im_start|>{{ message['role'] }}\n"
+    "{% if message['content'] is string %}{{ message['content'] }}<|im_end|>\n"
+    "{% else %}{% for content in message['content'] %}"
+    "{% if content['type'] == 'image' or 'image' in content or 'image_url' in content %}"
+    "<|vision_start|><|image_pad|><|vision_end|>"
+    "{% elif content['type'] == 'video' or 'video' in content %}"
+    "<|vision_start|><|video_pad|><|vision_end|>"
+    "{% elif 'text' in content %}{{ content['text'] }}{% endif %}"
+    "{% endfor %}<|im_end|>\n{% endif %}{% endfor %}"
+    "{% if add_generation_prompt %}<|im_start|>assistant\n{% endif %}"
+)
+# LoRA on the language model's attention projections only: the vision tower's blocks (attn.qkv,
+# attn.proj) never match, and the negative look-ahead keeps anything under `visual` out by name
+LORA_TARGET = r"(?!.*visual).*\.self_attn\.(q_proj|k_proj|v_proj|o_proj)"
+
+
+def _hf():
+    """transformers and peft, or an ImportError that says how to get them."""
+    try:
+        with warnings.catch_warnings():  # peft's FutureWarning about an older transformers
+            warnings.simplefilter("ignore", FutureWarning)
+            import peft
+            import transformers
+    except ImportError as e:
+        raise ImportError(
+            f"the Qwen2.5-VL planner needs transformers and peft ({e}); pip install 'hiroc[hf]'"
+        ) from e
+    return transformers, peft
+
+
+@contextlib.contextmanager
+def _quiet():
+    """transformers' weight loading/saving progress bars off for the duration."""
+    from transformers.utils import logging
+
+    enabled = logging.is_progress_bar_enabled()
+    logging.disable_progress_bar()
+    try:
+        yield
+    finally:
+        if enabled:
+            logging.enable_progress_bar()
+
+
+def _dtype_kwarg(dtype: torch.dtype) -> dict:
+    """from_pretrained's dtype argument under its name in this transformers (`dtype` since 4.56)."""
+    import transformers
+
+    major, minor = (int(x) for x in transformers.__version__.split(".")[:2])
+    return {"dtype" if (major, minor) >= (4, 56) else "torch_dtype": dtype}
+
+
+def _corpus() -> list[str]:
+    from hiroc.data.planner_data import NO_SUBGOAL, planner_prompt
+    from hiroc.tasks import list_tasks
+
+    lines = ["system", "user", "assistant", "You are a helpful assistant.", NO_SUBGOAL]
+    for spec in list_tasks():
+        lines.append(planner_prompt(spec.language, None).replace(IMAGE_TAG, ""))
+        for sub in spec.subgoals:
+            lines += [sub, planner_prompt(spec.language, sub).replace(IMAGE_TAG, "")]
+    return lines
+
+
+def build_tiny_qwen(
+    path: str | os.PathLike,
+    seed: int = 0,
+    min_pixels: int = 28 * 28,
+    max_pixels: int = 64 * 64,
+) -> Path:
+    """Writes a tiny random Qwen2.5-VL (REFERENCE.md §5: text 2 layers, hidden 16, 4 heads, 2 kv
+    heads, mrope [1, 1]; vision depth 2, hidden 16, 4 heads; patch 14, merge 2, temporal 2), its
+    byte-level BPE tokenizer (trained here on the task instructions, subgoals and planner prompts,
+    with Qwen's special tokens), the chat template and an image processor sized for small frames
+    (32x32 or 64x64: 1 or 4 image tokens a frame) to `path`; the same seed writes the same
+    files. For tests and for trying the pipeline without downloading weights."""
+    _hf()
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
+    from transformers import (
+        GenerationConfig,
+        PreTrainedTokenizerFast,
+        Qwen2_5_VLConfig,
+        Qwen2_5_VLForConditionalGeneration,
+    )
+
+    path = Path(path)
+    bpe = Tokenizer(models.BPE())
+    bpe.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    bpe.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(
+        vocab_size=1024,
+        special_tokens=list(SPECIAL_TOKENS),
+        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
+        show_progress=False,
+    )
+    bpe.train_from_iterator(_corpus(), trainer)
+    tok = PreTrainedTokenizerFast(
+        tokenizer_object=bpe,
+        eos_token="<|im_end|>",
+        pad_token="<|endoftext|>",
+        additional_special_tokens=list(SPECIAL_TOKENS[1:]),
+    )
+    tok.chat_template = CHAT_TEMPLATE
+    ids = {t: tok.convert_tokens_to_ids(t) for t in SPECIAL_TOKENS}
+    hidden = 16
+    config = Qwen2_5_VLConfig(
+        text_config={
+            "vocab_size": len(tok),
+            "hidden_size": hidden,
+            "intermediate_size": 32,
+            "num_hidden_layers": 2,
+            "num_attention_heads": 4,
+            "num_key_value_heads": 2,
+            "max_position_embeddings": 1024,
+            "rope_scaling": {"type": "mrope", "mrope_section": [1, 1]},
+            "bos_token_id": ids["<|endoftext|>"],
+            "eos_token_id": ids["<|im_end|>"],
+            "pad_token_id": ids["<|endoftext|>"],
+        },
+        vision_config={
+            "depth": 2,
+            "hidden_size": hidden,
+            "intermediate_size": 32,
+            "num_heads": 4,
+            "out_hidden_size": hidden,
+            "fullatt_block_indexes": [1],
+            "patch_size": 14,
+            "spatial_merge_size": 2,
+            "temporal_patch_size": 2,
+            "window_size": 56,
+        },
+        image_token_id=ids["<|image_pad|>"],
+        video_token_id=ids["<|video_pad|>"],
+        vision_start_token_id=ids["<|vision_start|>"],
+        vision_end_token_id=ids["<|vision_end|>"],
+    )
+    torch.manual_seed(seed)
+    model = Qwen2_5_VLForConditionalGeneration(config)
+    model.generation_config = GenerationConfig(
+        bos_token_id=ids["<|endoftext|>"],
+        eos_token_id=[ids["<|im_end|>"], ids["<|endoftext|>"]],
+        pad_token_id=ids["<|endoftext|>"],
+    )
+    path.mkdir(parents=True, exist_ok=True)
+    with _quiet():
+        model.save_pretrained(path)
+    tok.save_pretrained(path)
+    _image_processor_class()(min_pixels=min_pixels, max_pixels=max_pixels).save_pretrained(path)
+    return path
+
+
+def _image_processor_class():
+    """Qwen2-VL's image processor that needs no torchvision (transformers 5: the PIL backend;
+    4.x: the numpy one)."""
+    import transformers
+
+    return getattr(transformers, "Qwen2VLImageProcessorPil", None) or (
+        transformers.Qwen2VLImageProcessor
+    )
+
+
+def _check_model_path(model_path: str | os.PathLike) -> Path:
+    path = Path(model_path)
+    if not (path / "config.json").is_file():
+        raise FileNotFoundError(
+            f"{model_path}: no Hugging Face model there (no config.json); put a local "
+            "Qwen2.5-VL there (save_pretrained layout) or build a tiny random one with "
+            "hiroc.models.qwen_planner.build_tiny_qwen"
+        )
+    return path
+
+
+def _load_base(model_path: str | os.PathLike, dtype: torch.dtype):
+    """The base model, its tokenizer and its image processor, from the local folder only."""
+    _hf()
+    from transformers import AutoImageProcessor, AutoTokenizer, Qwen2_5_VLForConditionalGeneration
+
+    path = _check_model_path(model_path)
+    with _quiet():
+        model = Qwen2_5_VLForConditionalGeneration.from_pretrained(
+            path, local_files_only=True, **_dtype_kwarg(dtype)
+        )
+    tok = AutoTokenizer.from_pretrained(path, local_files_only=True)
+    if tok.chat_template is None:
+        tok.chat_template = CHAT_TEMPLATE
+    image_processor = AutoImageProcessor.from_pretrained(path, local_files_only=True)
+    return model, tok, image_processor
+
+
+class QwenPlanner(nn.Module):
+    """The LoRA-adapted Qwen2.5-VL (a peft model) with its tokenizer and image processor, behind
+    the built-in planner's interface: `generate(views, prompts)` and `loss(batch)`."""
+
+    def __init__(self, model: nn.Module, tokenizer, image_processor, max_new_tokens: int = 24):
+        super().__init__()
+        self.model = model
+        self.tokenizer = tokenizer
+        self.image_processor = image_processor
+        self.max_new_tokens = max_new_tokens
+        config = model.config
+        self.image_token_id = int(config.image_token_id)
+        self.video_token_id = int(config.video_token_id)
+        self.im_end_id = tokenizer.convert_tokens_to_ids("<|im_end|>")
+        self.pad_id = (
+            tokenizer.pad_token_id
+            if tokenizer.pad_token_id is not None
+            else tokenizer.convert_tokens_to_ids("<|endoftext|>")
+        )
+        base = model.get_base_model() if hasattr(model, "get_base_model") else model
+        # transformers 5 places vision tokens in 3D positions from mm_token_type_ids; 4.x from ids
+        self._token_types = "mm_token_type_ids" in inspect.signature(base.forward).parameters
+        self._rope_holders = [m for m in base.modules() if hasattr(m, "rope_deltas")]
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.model.parameters()).device
+
+    # ---- encoding ----
+    def _prompt_ids(self, views: torch.Tensor | np.ndarray, prompts: Sequence[str]):
+        """Per-row prompt token ids (image pads expanded) and the image tensors."""
+        frames = views.cpu().numpy() if torch.is_tensor(views) else np.asarray(views)
+        if frames.ndim != 5 or frames.shape[-1] != 3 or len(frames) != len(prompts):
+            raise ValueError(
+                f"views must be (B, cameras, H, W, 3) with B = {len(prompts)} prompts, "
+                f"got {tuple(frames.shape)}"
+            )
+        cams = frames.shape[1]
+        flat = frames.reshape(-1, *frames.shape[2:]).astype(np.uint8, copy=False)
+        images = [np.ascontiguousarray(f) for f in flat]  # row-major: b0's cameras, b1's, ...
+        vision = self.image_processor(images=images, return_tensors="pt")
+        merge = int(getattr(self.image_processor, "merge_size", 2))
+        counts = (vision["image_grid_thw"].prod(-1) // merge**2).tolist()
+        pad = "<|image_pad|>"
+        rows = []
+        for i, prompt in enumerate(prompts):
+            content = [{"type": "image"}] * cams
+            content.append({"type": "text", "text": prompt.replace(IMAGE_TAG, "")})
+            text = self.tokenizer.apply_chat_template(
+                [{"role": "user", "content": content}], tokenize=False, add_generation_prompt=True
+            )
+            parts = text.split(pad)
+            if len(parts) != cams + 1:
+                raise ValueError(f"the chat template wrote {len(parts) - 1} images, not {cams}")
+            n = counts[i * cams : (i + 1) * cams]
+            rows.append(parts[0] + "".join(pad * k + p for k, p in zip(n, parts[1:])))
+        ids = self.tokenizer(rows, add_special_tokens=False)["input_ids"]
+        return ids, {
+            "pixel_values": vision["pixel_values"],
+            "image_grid_thw": vision["image_grid_thw"],
+        }
+
+    def _pack(self, rows: list[list[int]], left: bool, labels: list[list[int]] | None = None):
+        """Pads token rows to one tensor (left: for generation) with the attention mask, the
+        multimodal token types where the model takes them, and the -100-padded labels."""
+        width = max(len(r) for r in rows)
+        ids = torch.full((len(rows), width), self.pad_id, dtype=torch.long)
+        mask = torch.zeros((len(rows), width), dtype=torch.long)
+        target = torch.full((len(rows), width), -100, dtype=torch.long)
+        for i, r in enumerate(rows):
+            span = slice(width - len(r), width) if left else slice(0, len(r))
+            ids[i, span] = torch.tensor(r, dtype=torch.long)
+            mask[i, span] = 1
+            if labels is not None:
+                target[i, span] = torch.tensor(labels[i], dtype=torch.long)
+        out = {"input_ids": ids, "attention_mask": mask}
+        if self._token_types:
+            types = (ids == self.image_token_id).long() + 2 * (ids == self.video_token_id).long()
+            out["mm_token_type_ids"] = types * mask
+        if labels is not None:
+            out["labels"] = target
+        return out
+
+    def encode(
+        self,
+        views: torch.Tensor | np.ndarray,
+        prompts: Sequence[str],
+        labels: Sequence[str] | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """Model inputs for a batch: left-padded prompts for generation (labels None), or
+        right-padded prompt + answer + <|im_end|> with labels -100 on the prompt and padding."""
+        ids, vision = self._prompt_ids(views, prompts)
+        if labels is None:
+            return {**self._pack(ids, left=True), **vision}
+        if len(labels) != len(prompts):
+            raise ValueError(f"{len(labels)} labels for {len(prompts)} prompts")
+        answers = self.tokenizer(list(labels), add_special_tokens=False)["input_ids"]
+        rows = [p + a + [self.im_end_id] for p, a in zip(ids, answers)]
+        targets = [[-100] * len(p) + a + [self.im_end_id] for p, a in zip(ids, answers)]
+        return {**self._pack(rows, left=False, labels=targets), **vision}
+
+    def _to_device(self, batch: dict) -> dict:
+        device = self.device
+        return {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
+
+    # ---- the planner interface ----
+    def loss(self, batch: dict) -> torch.Tensor:
+        """Token cross-entropy on the answer (subgoal + <|im_end|>) only. `batch`: "views"
+        (B, cameras, H, W, 3) uint8, "prompts" and "labels" (lists of B strings), or the
+        output of `encode` with labels."""
+        if "input_ids" not in batch:
+            batch = self.encode(batch["views"], batch["prompts"], batch["labels"])
+        batch = self._to_device(batch)
+        labels = batch.pop("labels")
+        for m in self._rope_holders:  # 3D positions are recomputed for every new batch
+            m.rope_deltas = None
+        logits = self.model(**batch, use_cache=False).logits
+        return F.cross_entropy(
+            logits[:, :-1].float().reshape(-1, logits.shape[-1]),
+            labels[:, 1:].reshape(-1),
+            ignore_index=-100,
+        )
+
+    @torch.no_grad()
+    def generate(
+        self,
+        views: torch.Tensor | np.ndarray,
+        prompts: Sequence[str],
+        tokenizer: Any = None,
+        max_new_tokens: int | None = None,
+    ) -> list[str]:
+        """Greedy subgoal for each of the B prompts; views (B, cameras, H, W, 3) uint8.
+        `tokenizer` is ignored (the built-in planner's signature: the model has its own)."""
+        from transformers import GenerationConfig
+
+        if len(prompts) == 0:
+            return []
+        batch = self._to_device(self.encode(views, prompts))
+        for m in self._rope_holders:
+            m.rope_deltas = None
+        config = GenerationConfig(
+            max_new_tokens=max_new_tokens or self.max_new_tokens,
+            do_sample=False,
+            bos_token_id=self.model.generation_config.bos_token_id,
+            eos_token_id=[self.im_end_id, self.pad_id],
+            pad_token_id=self.pad_id,
+        )
+        was_training = self.training
+        self.eval()
+        try:
+            out = self.model.generate(**batch, generation_config=config)
+        finally:
+            self.train(was_training)
+        new = out[:, batch["input_ids"].shape[1] :]
+        texts = self.tokenizer.batch_decode(new, skip_special_tokens=True)
+        return [t.strip() for t in texts]
+
+
+def _apply_lora(model: nn.Module) -> nn.Module:
+    from peft import LoraConfig, get_peft_model
+
+    config = LoraConfig(
+        r=8,
+        lora_alpha=16,
+        lora_dropout=0.0,
+        target_modules=LORA_TARGET,
+        bias="none",
+    )
+    peft_model = get_peft_model(model, config)
+    _check_frozen(peft_model)
+    return peft_model
+
+
+def _check_frozen(model: nn.Module) -> None:
+    """Only LoRA weights of the language model's q/k/v/o train; the vision tower is frozen."""
+    trainable = [n for n, p in model.named_parameters() if p.requires_grad]
+    wrong = [n for n in trainable if "lora_" not in n or "visual" in n]
+    if not trainable or wrong:
+        raise RuntimeError(f"unexpected trainable parameters: {wrong or 'none'}")
+
+
+def trainable_parameters(planner: QwenPlanner) -> dict[str, int]:
+    """Parameter counts: trainable, total, and those of the vision tower that train (0)."""
+    params = list(planner.model.named_parameters())
+    return {
+        "trainable": sum(p.numel() for _, p in params if p.requires_grad),
+        "total": sum(p.numel() for _, p in params),
+        "vision_trainable": sum(p.numel() for n, p in params if "visual" in n and p.requires_grad),
+    }
+
+
+def _read_state(run_dir: str | os.PathLike) -> dict | None:
+    path = Path(run_dir) / "checkpoint" / "trainer.json"
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: unreadable ({e})") from e
+
+
+def checkpoint_backend(run_dir: str | os.PathLike) -> str | None:
+    """The "backend" a run folder's checkpoint names (BACKEND for this one; None for a
+    built-in checkpoint or no checkpoint), read from trainer.json without loading weights."""
+    state = _read_state(run_dir)
+    return None if state is None else state.get("backend")
+
+
+def _save(run_dir: str | os.PathLike, planner: QwenPlanner, opt, state: dict) -> Path:
+    """RUN/checkpoint/ written whole under a temporary name, then swapped in."""
+    run = Path(run_dir)
+    final = run / "checkpoint"
+    tmp = run / f".checkpoint.tmp{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    planner.model.save_pretrained(tmp)
+    torch.save(opt.state_dict(), tmp / "optimizer.pt")
+    (tmp / "trainer.json").write_text(json.dumps(state))
+    old = run / f".checkpoint.old{os.getpid()}"
+    if final.exists():
+        final.rename(old)
+    tmp.rename(final)
+    shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def _frames(samples: Sequence) -> np.ndarray:
+    shapes = {s.image.shape for s in samples}
+    if len(shapes) != 1:
+        raise ValueError(f"planner samples of several frame shapes: {sorted(shapes)}")
+    (shape,) = shapes
+    if len(shape) != 4 or shape[-1] != 3:
+        raise ValueError(f"a planner sample's image must be (cameras, H, W, 3), got {shape}")
+    return np.stack([s.image for s in samples])
+
+
+def train_qwen_planner(
+    samples: Sequence,
+    model_path: str | os.PathLike,
+    run_dir: str | os.PathLike,
+    steps: int,
+    lr: float = 2e-4,
+    batch_size: int = 4,
+    seed: int = 0,
+    progress: Callable[[int, float], None] | None = None,
+    device: str = "cpu",
+    dtype: torch.dtype = torch.float32,
+    checkpoint_every: int = 0,
+    warmup: int = 0,
+    grad_clip: float = 1.0,
+) -> QwenPlanner:
+    """LoRA SFT of the local Qwen2.5-VL at `model_path` on PlanSamples: AdamW at `lr` (linear
+    warm-up, cosine decay), gradient clipping, batches drawn from (seed, step) so a run that
+    resumes from `run_dir`'s checkpoint continues as the uninterrupted one would; the
+    checkpoint is written at the end and every `checkpoint_every` steps. On CUDA the forward
+    runs under bf16 autocast. Returns the trained planner, in eval mode."""
+    from hiroc.train.loop import cosine_lr
+
+    if not samples:
+        raise ValueError("no planner samples to train on")
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
+    frames = _frames(samples)
+    image_size = int(frames.shape[2])
+    model_path = str(model_path)
+    _check_model_path(model_path)
+    state = _read_state(run_dir)
+    if state is not None and state.get("backend") != BACKEND:
+        raise ValueError(
+            f"{run_dir}: holds a {state.get('backend') or 'built-in'} checkpoint, not a "
+            f"{BACKEND} one; train in another folder"
+        )
+    if state is not None and state.get("model_path") != str(Path(model_path).resolve()):
+        raise ValueError(
+            f"{run_dir}: its checkpoint adapts {state.get('model_path')}, not {model_path}"
+        )
+
+    torch.manual_seed(seed)
+    base, tok, image_processor = _load_base(model_path, dtype)
+    if state is None:
+        model = _apply_lora(base)
+    else:
+        from peft import PeftModel
+
+        model = PeftModel.from_pretrained(base, Path(run_dir) / "checkpoint", is_trainable=True)
+        _check_frozen(model)
+    planner = QwenPlanner(model, tok, image_processor, MAX_NEW_TOKENS).to(device)
+    params = [p for p in planner.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.0)
+    start, losses = 0, []
+    if state is not None:
+        opt.load_state_dict(
+            torch.load(Path(run_dir) / "checkpoint" / "optimizer.pt", weights_only=True)
+        )
+        start, losses = int(state["step"]), list(state["losses"])
+
+    def save(done: int) -> None:
+        _save(
+            run_dir,
+            planner,
+            opt,
+            {
+                "kind": "planner",
+                "backend": BACKEND,
+                "model_path": str(Path(model_path).resolve()),
+                "image_size": image_size,
+                "step": done,
+                "losses": losses,
+                "config": {
+                    "steps": steps,
+                    "lr": lr,
+                    "batch_size": batch_size,
+                    "seed": seed,
+                    "warmup": warmup,
+                    "grad_clip": grad_clip,
+                    "lora": {"r": 8, "alpha": 16, "dropout": 0.0, "target": LORA_TARGET},
+                },
+            },
+        )
+
+    cuda = str(device).startswith("cuda")
+    planner.train()
+    for step in range(start, steps):
+        rng = np.random.default_rng([seed, step])
+        idx = rng.choice(len(samples), size=min(batch_size, len(samples)), replace=False)
+        batch = planner.encode(
+            frames[idx], [samples[i].prompt for i in idx], [samples[i].label for i in idx]
+        )
+        for group in opt.param_groups:
+            group["lr"] = cosine_lr(step, lr, warmup, steps)
+        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=cuda):
+            loss = planner.loss(batch)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, grad_clip)
+        opt.step()
+        losses.append(loss.item())
+        if progress:
+            progress(step, losses[-1])
+        done = step + 1
+        if done == steps or (checkpoint_every and done % checkpoint_every == 0):
+            save(done)
+    return planner.eval()
+
+
+def load_qwen_planner(
+    run_dir: str | os.PathLike,
+    device: str = "cpu",
+    dtype: torch.dtype = torch.float32,
+    model_path: str | os.PathLike | None = None,
+):
+    """The planner `train_qwen_planner` left in `run_dir`, as a TrainedPlanner (model: a
+    QwenPlanner with the adapter loaded, in eval mode; tokenizer None: the model has its own).
+    `model_path` overrides the base model folder trainer.json names (when it has moved)."""
+    from hiroc.train.trained import TrainedPlanner
+
+    state = _read_state(run_dir)
+    if state is None:
+        raise FileNotFoundError(f"{run_dir}: no checkpoint/ (train a Qwen planner there first)")
+    if state.get("kind") != "planner" or state.get("backend") != BACKEND:
+        raise ValueError(
+            f"{run_dir}: holds a {state.get('kind')!r} checkpoint of backend "
+            f"{state.get('backend')!r}, not a {BACKEND} planner"
+        )
+    base, tok, image_processor = _load_base(model_path or state["model_path"], dtype)
+    from peft import PeftModel
+
+    model = PeftModel.from_pretrained(base, Path(run_dir) / "checkpoint")
+    planner = QwenPlanner(model, tok, image_processor, MAX_NEW_TOKENS).to(device).eval()
+    return TrainedPlanner(planner, None, int(state["image_size"]))
