@@ -61,3 +61,15 @@ def test_rollout_benchmark_quick_runs():
     for row in ("env: physics + rendering", "planner", "executor", "reference: bare env pool"):
         assert row in out, row
     assert "env + render share" in out
+
+
+@pytest.mark.slow
+def test_sft_benchmark_quick_runs():
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "sft.py"), "--quick"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "train samples/s" in res.stdout
+    assert "planner" in res.stdout and "executor" in res.stdout

@@ -273,7 +273,7 @@ def _ddp_worker(rank: int, world: int, port: int, executor_dir: str, out: str) -
     mine = slice(rank * per, (rank + 1) * per)
     part = dataclasses.replace(
         r, **{f.name: getattr(r, f.name)[mine] for f in dataclasses.fields(r)
-              if f.name not in ("timings",)},
+              if f.name != "timings" and getattr(r, f.name) is not None},
     )  # fmt: skip
     cfg = _cfg(minibatches=1)
     for step in range(2):
