@@ -76,7 +76,7 @@ def main() -> int:
     worker = RolloutWorker(args.suite, executor, planner, cfg)
     worker.collect([0] * args.num_envs, [0] * args.num_envs, seed=0)  # warm-up
     t0 = time.perf_counter()
-    r = worker.collect([0] * args.num_envs, list(range(args.num_envs)), seed=1)
+    r = worker.collect([0] * args.num_envs, [k % 50 for k in range(args.num_envs)], seed=1)
     total = time.perf_counter() - t0
     rate = r.env_steps / total
     ref = bare_pool(args.suite, args.num_envs, args.size, max(10, args.max_steps // 4))
