@@ -9,40 +9,30 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def quick(script: str) -> str:
+    """stdout of `benchmarks/<script> --quick` (raises if it fails)."""
+    cmd = [sys.executable, str(ROOT / "benchmarks" / script), "--quick"]
+    return subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+
+
 @pytest.mark.slow
 def test_kernel_benchmark_quick_runs():
-    res = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "kernels.py"), "--quick"],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    assert "hiroc fused C++ fwd+bwd" in res.stdout
-    assert "tokenizer" in res.stdout and "memcpy" in res.stdout
+    out = quick("kernels.py")
+    assert "hiroc fused C++ fwd+bwd" in out
+    assert "tokenizer" in out and "memcpy" in out
 
 
 @pytest.mark.slow
 def test_sim_benchmark_quick_runs():
-    res = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "sim.py"), "--quick"],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    assert "random steps/s" in res.stdout and "machine:" in res.stdout
+    out = quick("sim.py")
+    assert "random steps/s" in out and "machine:" in out
     for suite in ("spatial", "object", "goal", "long"):
-        assert suite in res.stdout
+        assert suite in out
 
 
 @pytest.mark.slow
 def test_env_throughput_benchmark_quick_runs():
-    res = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "env_throughput.py"), "--quick"],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    out = res.stdout
+    out = quick("env_throughput.py")
     assert "machine:" in out and "LP_NUM_THREADS" in out
     for row in ("physics only", "render only", "step + render", "thread scaling", "RSS, 64-env"):
         assert row in out, row
@@ -51,13 +41,7 @@ def test_env_throughput_benchmark_quick_runs():
 
 @pytest.mark.slow
 def test_rollout_benchmark_quick_runs():
-    res = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "rollout.py"), "--quick"],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    out = res.stdout
+    out = quick("rollout.py")
     for row in ("env: physics + rendering", "planner", "executor", "reference: bare env pool"):
         assert row in out, row
     assert "env + render share" in out
@@ -65,11 +49,6 @@ def test_rollout_benchmark_quick_runs():
 
 @pytest.mark.slow
 def test_sft_benchmark_quick_runs():
-    res = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "sft.py"), "--quick"],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    assert "train samples/s" in res.stdout
-    assert "planner" in res.stdout and "executor" in res.stdout
+    out = quick("sft.py")
+    assert "train samples/s" in out
+    assert "planner" in out and "executor" in out

@@ -1,5 +1,5 @@
 """The notebooks in notebooks/ run top to bottom: the quick start, then the tiny-training notebook
-on a micro preset (it creates the run), then the analysis notebook on that run."""
+on the micro preset of conftest.py (it creates the run), then the analysis notebook on that run."""
 
 from pathlib import Path
 
@@ -12,16 +12,6 @@ pytest.importorskip("ipykernel")
 from hiroc.pipeline import STAGES  # noqa: E402
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
-
-# the same micro preset as tests/test_pipeline.py: every stage in seconds
-MICRO = """
-planner: {model: {d_model: 32, n_layers: 1, n_heads: 2}, steps: 3, batch_size: 8}
-executor: {model: {d_model: 32, n_layers: 1, n_heads: 2}, steps: 3, batch_size: 8}
-rl: {epochs: 1, num_envs: 4, group_size: 2, replan_every: 2, max_steps: 34, num_noop: 2,
-     minibatches: 1, eval_every: 1, eval_trials: 1, dynamic_sampling: "off"}
-run: {demos_per_task: 2, camera_size: 32, task_ids: [0, 1], planner_cv_folds: 2,
-      eval_trials: 2, perturbations: ["light:2"]}
-"""
 
 
 def run_notebook(name: str, cwd: Path):
@@ -60,9 +50,8 @@ def displayed(nb, mime: str) -> int:
 
 
 @pytest.fixture
-def notebook_env(tmp_path, monkeypatch):
-    preset = tmp_path / "micro.yaml"
-    preset.write_text(MICRO)
+def notebook_env(tmp_path, monkeypatch, micro_preset):
+    preset = micro_preset
     run_dir = tmp_path / "run"
     # the kernel inherits the environment of this process
     monkeypatch.setenv("HIROC_PRESET", str(preset))

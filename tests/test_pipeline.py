@@ -7,21 +7,11 @@ import pytest
 from hiroc.cli import main
 from hiroc.pipeline import STAGES, Run
 
-MICRO = """
-planner: {model: {d_model: 32, n_layers: 1, n_heads: 2}, steps: 3, batch_size: 8}
-executor: {model: {d_model: 32, n_layers: 1, n_heads: 2}, steps: 3, batch_size: 8}
-rl: {epochs: 1, num_envs: 4, group_size: 2, replan_every: 2, max_steps: 34, num_noop: 2,
-     minibatches: 1, eval_every: 1, eval_trials: 1, dynamic_sampling: "off"}
-run: {demos_per_task: 2, camera_size: 32, task_ids: [0, 1], planner_cv_folds: 2,
-      eval_trials: 2, perturbations: ["light:2"]}
-"""
-
 
 @pytest.fixture(scope="module")
-def micro_run(tmp_path_factory):
+def micro_run(tmp_path_factory, micro_preset):
     root = tmp_path_factory.mktemp("run")
-    preset = root / "micro.yaml"
-    preset.write_text(MICRO)
+    preset = micro_preset
     out = root / "run"
     argv = ["run", "--suite", "spatial", "--preset", str(preset), "--out", str(out)]
     assert main([*argv, "--until", "planner"]) == 0  # a run stopped part-way ...
@@ -44,9 +34,8 @@ def test_every_stage_runs_and_leaves_its_outputs(micro_run):
     system = json.loads((out / "eval/system.json").read_text())
     assert [t["trials"] for t in system["tasks"]] == [2, 2]
     assert 0 <= system["average"] <= 1
-    assert list(json.loads((out / "eval/system_perturb.json").read_text())["perturbations"]) == [
-        "light"
-    ]
+    perturbed = json.loads((out / "eval/system_perturb.json").read_text())
+    assert list(perturbed["perturbations"]) == ["light:2"] and perturbed["suite"] == "spatial"
     videos = sorted(p.name for p in (out / "videos").glob("*.mp4"))
     assert videos and all(v.startswith("spatial_task") for v in videos)
     report = (out / "report.md").read_text()
@@ -74,6 +63,10 @@ def test_eval_commands(micro_run, capsys):
     table = capsys.readouterr().out
     assert "| system |" in table and "task 1" in table
     assert json.loads((out / "eval/system.json").read_text())["trials_per_task"] == 1
+    # another suite: zero-shot, written beside the run's own results
+    assert main(["eval", "executor", "--run", str(out), "--suite", "goal", "--trials", "1"]) == 0
+    assert "| executor_goal |" in capsys.readouterr().out
+    assert json.loads((out / "eval/executor_goal.json").read_text())["suite"] == "goal"
     assert main(["eval", "planner", "--data", str(out / "data"), "--folds", "2",
                  "--config", str(micro_run[0]), "--replan-every", "2"]) == 0  # fmt: skip
     assert "mix" in capsys.readouterr().out

@@ -386,39 +386,24 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     `system` the RL'd one, both with the planner in the loop (the flat variants without).
     Prints success per task and the average (the paper's Table 1) and writes
     RUN_DIR/eval/<kind>.json. --perturb adds the zero-shot LIBERO-Plus evaluation."""
-    from hiroc.evaluation import evaluate_policy, perturbation_eval
     from hiroc.pipeline import Run
-    from hiroc.utils.io import atomic_write_json, read_json
+    from hiroc.utils.io import read_json
 
     state = read_json(f"{args.run}/run.json")
-    run = Run(args.run, args.suite or state["suite"], state["preset"], state["variant"])
-    folder = {"executor": "executor", "system": "rl"}[args.kind]
-    executor, planner = run.models(run.out / folder)
-    trials = args.trials or run.run.eval_trials
-    result = evaluate_policy(run.suite, executor, planner, run.rl, run.run.task_ids, trials)
-    result["kind"] = args.kind
-    atomic_write_json(run.out / "eval" / f"{args.kind}.json", result)
-    print(
-        f"| {args.kind} | "
-        + " | ".join(f"task {t['task_id']}" for t in result["tasks"])
-        + " | avg |"
-    )
-    print("|---" * (len(result["tasks"]) + 2) + "|")
-    print(
-        f"| {run.suite} | "
-        + " | ".join(f"{100 * t['success_rate']:.1f}" for t in result["tasks"])
-        + f" | {100 * result['average']:.1f} |"
-    )
-    if args.perturb:
+    run = Run(args.run, state["suite"], state["preset"], state["variant"])
+    wanted = args.perturb
+    if wanted == ["all"]:
         from hiroc.envs.perturb import FAMILIES
 
-        wanted = [f"{f}:3" for f in FAMILIES] if args.perturb == ["all"] else args.perturb
-        res = perturbation_eval(
-            run.suite, executor, planner, run.rl, run.run.task_ids, trials, wanted
-        )
-        atomic_write_json(run.out / "eval" / f"{args.kind}_perturb.json", res)
-        for family, rate in res["perturbations"].items():
-            print(f"{family:<14} {100 * rate:5.1f}%")
+        wanted = [f"{f}:3" for f in FAMILIES]
+    result, *perturbed = run.evaluate(args.kind, args.suite, args.trials, wanted)
+    tasks = result["tasks"]
+    print(f"| {result['kind']} | " + " | ".join(f"task {t['task_id']}" for t in tasks) + " | avg |")
+    print("|---" * (len(tasks) + 2) + "|")
+    rates = " | ".join(f"{100 * t['success_rate']:.1f}" for t in tasks)
+    print(f"| {result['suite']} | {rates} | {100 * result['average']:.1f} |")
+    for spec, rate in (perturbed[0]["perturbations"] if perturbed else {}).items():
+        print(f"{spec:<16} {100 * rate:5.1f}%")
     return 0
 
 
@@ -428,20 +413,17 @@ def _cmd_eval_planner(args: argparse.Namespace) -> int:
     long episodes (length tertiles) and all of them (mix). Writes the JSON to --out."""
     from pathlib import Path
 
-    from hiroc.data import load_task_demos, planner_samples
-    from hiroc.train.planner_eval import cross_validate_planner, episode_lengths, format_table
+    from hiroc.train.planner_eval import cross_validate_files, format_table
     from hiroc.train.presets import load_preset
     from hiroc.utils.io import atomic_write_json
 
     files = sorted(Path(args.data).glob("**/*_demo.hdf5"))
     if not files:
         raise FileNotFoundError(f"{args.data}: no *_demo.hdf5 files (run 'hiroc data generate')")
-    tasks = [load_task_demos(f) for f in files]
-    samples = [s for t in tasks for s in planner_samples(t, args.replan_every)]
     cfg = load_preset(args.config, "planner")
     with _progress(args.folds * cfg.steps, "step") as advance:
-        result = cross_validate_planner(
-            samples, episode_lengths(tasks), cfg, args.folds, progress=lambda *_: advance(1)
+        result = cross_validate_files(
+            files, cfg, args.folds, args.replan_every, progress=lambda *_: advance(1)
         )
     print(format_table(result))
     if args.out:
@@ -662,7 +644,7 @@ def build_parser() -> argparse.ArgumentParser:
             description=_cmd_eval.__doc__,
         )
         q.add_argument("--run", required=True, metavar="RUN_DIR", help="a 'hiroc run' folder")
-        q.add_argument("--suite", help="default: the run's suite")
+        q.add_argument("--suite", help="default: the run's suite (another one: zero-shot)")
         q.add_argument("--trials", type=int, help="init states per task (default: the preset's)")
         q.add_argument(
             "--perturb",

@@ -71,19 +71,17 @@ def perturbation_eval(
     perturbations: list[str],
 ) -> dict:
     """The zero-shot LIBERO-Plus evaluation: one protocol run per perturbation ("family" or
-    "family:level"); `perturbations` maps each family to its average success."""
-    rates: dict[str, float] = {}
-    runs = {}
-    for p in perturbations:
-        r = evaluate_policy(suite, executor, planner, cfg, task_ids, trials, [p])
-        runs[p] = r
-        rates[p.split(":")[0]] = r["average"]
-    base = next(iter(runs.values()))
+    "family:level"); `perturbations` maps each spec, as given, to its average success."""
+    runs = {
+        p: evaluate_policy(suite, executor, planner, cfg, task_ids, trials, [p])
+        for p in perturbations
+    }
     return {
-        **{k: base[k] for k in ("suite", "trials_per_task")},
+        "suite": normalize_suite(suite),
+        "trials_per_task": trials,
         "kind": "system_perturb",
         "tasks": [],
-        "perturbations": rates,
+        "perturbations": {p: r["average"] for p, r in runs.items()},
         "runs": {p: {"average": r["average"], "tasks": r["tasks"]} for p, r in runs.items()},
     }
 

@@ -39,6 +39,7 @@ STAGES = (
 )
 
 Progress = Callable[[str, int, int], None]  # (stage, done, total)
+EVAL_FOLDERS = {"executor": "executor", "system": "rl"}  # which checkpoint each kind evaluates
 
 
 class Run:
@@ -165,19 +166,17 @@ class Run:
         return f"loss {losses[0]:.3f} -> {losses[-1]:.3f}" if losses else "trained"
 
     def _stage_planner_cv(self, progress: Progress) -> str:
-        from hiroc.data import load_task_demos
-        from hiroc.train.planner_eval import cross_validate_planner, episode_lengths
+        from hiroc.train.planner_eval import cross_validate_files
 
         folds = self.run.planner_cv_folds
         if folds == 0:
             return "skipped (planner_cv_folds: 0)"
-        lengths = episode_lengths([load_task_demos(f, images=False) for f in self.demo_files()])
         steps = self.planner_cfg.steps
-        result = cross_validate_planner(
-            self._plan_samples(),
-            lengths,
+        result = cross_validate_files(
+            self.demo_files(),
             self.planner_cfg,
-            folds=folds,
+            folds,
+            self.rl.replan_every,
             progress=lambda fold, step, loss: progress(
                 "planner_cv", fold * steps + step, folds * steps
             ),
@@ -228,31 +227,46 @@ class Run:
         last = history[-1]
         return f"{len(history)} epochs, rollout success {100 * last['rollout/success']:.1f}%"
 
-    def _stage_eval(self, progress: Progress) -> str:
+    def evaluate(
+        self,
+        kind: str,
+        suite: str | None = None,
+        trials: int | None = None,
+        perturbations: list[str] | None = None,
+    ) -> list[dict]:
+        """LIBERO's protocol on the `kind` executor ("executor": SFT'd, "system": RL'd), on the
+        run's suite or another one (zero-shot); writes eval/<kind>[_<suite>].json, and with
+        `perturbations` eval/<same>_perturb.json. Returns what it wrote."""
         from hiroc.evaluation import evaluate_policy, perturbation_eval
 
-        notes = []
-        for name, folder in (("executor", "executor"), ("system", "rl")):
-            executor, planner = self.models(self.out / folder)
-            result = evaluate_policy(
-                self.suite, executor, planner, self.rl, self.run.task_ids, self.run.eval_trials
+        if kind not in EVAL_FOLDERS:
+            raise ValueError(f"kind must be one of {', '.join(EVAL_FOLDERS)}, got {kind!r}")
+        suite = normalize_suite(suite or self.suite)
+        name = kind if suite == self.suite else f"{kind}_{suite}"
+        executor, planner = self.models(self.out / EVAL_FOLDERS[kind])
+        trials = trials or self.run.eval_trials
+        tasks = self.run.task_ids
+        results = [evaluate_policy(suite, executor, planner, self.rl, tasks, trials)]
+        results[0]["kind"] = name
+        if perturbations:
+            results.append(
+                perturbation_eval(suite, executor, planner, self.rl, tasks, trials, perturbations)
             )
-            result["kind"] = name
-            atomic_write_json(self.out / "eval" / f"{name}.json", result)
-            notes.append(f"{name} {100 * result['average']:.1f}%")
-            progress("eval", len(notes), 2)
-        if self.run.perturbations:
-            executor, planner = self.models(self.out / "rl")
-            result = perturbation_eval(
-                self.suite,
-                executor,
-                planner,
-                self.rl,
-                self.run.task_ids,
-                self.run.eval_trials,
-                self.run.perturbations,
-            )
-            atomic_write_json(self.out / "eval" / "system_perturb.json", result)
+            results[1]["kind"] = f"{name}_perturb"
+        for result in results:
+            atomic_write_json(self.out / "eval" / f"{result['kind']}.json", result)
+        return results
+
+    def _stage_eval(self, progress: Progress) -> str:
+        (before,) = self.evaluate("executor")
+        progress("eval", 1, 2)
+        after, *perturbed = self.evaluate("system", perturbations=self.run.perturbations)
+        progress("eval", 2, 2)
+        notes = [
+            f"executor {100 * before['average']:.1f}%",
+            f"system {100 * after['average']:.1f}%",
+        ]
+        if perturbed:
             notes.append(f"{len(self.run.perturbations)} perturbations")
         return ", ".join(notes)
 

@@ -25,7 +25,7 @@ def variant_advantages(r: Rollout, cfg: RlConfig) -> tuple[list[np.ndarray], dic
     def per_call(a: np.ndarray) -> np.ndarray:
         return np.where(mask, a[:, None], 0.0)
 
-    if cfg.variant in ("hiroc", "no-align", "loss-sum", "no-global", "no-local", "no-planner"):
+    if cfg.variant != "tgrpo":
         h = hierarchical_advantages(
             success,
             r.subgoal_score,

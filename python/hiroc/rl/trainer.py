@@ -16,7 +16,6 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -29,22 +28,16 @@ from hiroc.rl.credit import kept_groups, variant_advantages
 from hiroc.rl.loss import ppo_clip_loss
 from hiroc.rl.rollout import Rollout, RolloutWorker, evaluate
 from hiroc.tasks import normalize_suite
-from hiroc.train.loop import load_checkpoint, save_checkpoint
-from hiroc.train.trained import TrainedExecutor, TrainedPlanner
+from hiroc.train.loop import load_checkpoint, rank_and_world, save_checkpoint
+from hiroc.train.trained import TrainedExecutor, TrainedPlanner, executor_fields
 from hiroc.utils.metrics import MetricsLogger
 
 NUM_INIT_STATES = 50
 
 
-def _world() -> tuple[int, int]:
-    if dist.is_available() and dist.is_initialized():
-        return dist.get_rank(), dist.get_world_size()
-    return 0, 1
-
-
 def _all_sum(values: np.ndarray) -> np.ndarray:
     """Element-wise sum over ranks (identity in one process)."""
-    if _world()[1] == 1:
+    if rank_and_world()[1] == 1:
         return values
     t = torch.as_tensor(np.asarray(values, np.float64))
     dist.all_reduce(t)
@@ -83,7 +76,8 @@ def _update(
     totals = _all_sum(np.array([len(traj)], np.float64))
     if totals[0] == 0:
         return {"update/samples": 0.0}
-    _, world = _world()
+    _, world = rank_and_world()
+    device = next(model.parameters()).device
     sums: dict[str, float] = {}
     steps = 0
     for _ in range(cfg.ppo_epochs):
@@ -108,7 +102,6 @@ def _update(
                 executor.tokenizer,
                 model.config,
             )
-            device = next(model.parameters()).device
             logits = ddp({k: v.to(device) for k, v in batch.items()})
             bins = torch.as_tensor(r.bins[i, c].reshape(len(i), n_tokens), device=device)
             old = torch.as_tensor(r.log_probs[i, c].reshape(len(i), n_tokens), device=device)
@@ -154,7 +147,7 @@ def train_rl(
     """Runs (or resumes) cfg.epochs epochs of the variant; returns the per-epoch metrics. The
     executor's model is trained in place; the planner is frozen."""
     suite = normalize_suite(suite)
-    rank, world = _world()
+    rank, world = rank_and_world()
     out = Path(out_dir)
     if cfg.uses_planner and planner is None:
         raise ValueError(f"variant {cfg.variant!r} needs a planner")
@@ -179,16 +172,7 @@ def train_rl(
     worker = RolloutWorker(suite, executor, planner if cfg.uses_planner else None, cfg)
     logger = MetricsLogger(out, history, enabled=rank == 0)
     env_steps = int(history[-1]["env_steps"]) if history else 0
-    extra = {
-        "kind": "executor",
-        "variant": cfg.variant,
-        "suite": suite,
-        "tokenizer": executor.tokenizer.to_json(),
-        "conditioning": executor.conditioning,
-        "action_stats": executor.action_tokenizer.to_dict(),
-        "image_size": executor.image_size,
-        "executor_model": asdict(model.config),
-    }
+    extra = {**executor_fields(executor), "variant": cfg.variant, "suite": suite}
     for epoch in range(start, cfg.epochs):
         t0 = time.perf_counter()
         groups = epoch_groups(cfg, epoch, world)[rank * cfg.groups : (rank + 1) * cfg.groups]

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -19,6 +19,7 @@ from hiroc.models.executor import ExecutorConfig, ExecutorModel, encode_training
 from hiroc.models.text import TextTokenizer
 from hiroc.tokenizer import ActionTokenizer
 from hiroc.train.loop import SftConfig, fit
+from hiroc.train.trained import TrainedExecutor, executor_fields
 
 
 @dataclass
@@ -57,13 +58,8 @@ def train_executor(
         checkpoint_every,
         progress=progress,
         device=device,
-        extra={
-            "kind": "executor",
-            "tokenizer": tok.to_json(),
-            "conditioning": dataset.conditioning,
-            "action_stats": action_tokenizer.to_dict(),
-            "image_size": dataset.image_size,
-            "executor_model": asdict(cfg.model),
-        },
+        extra=executor_fields(
+            TrainedExecutor(model, tok, action_tokenizer, dataset.conditioning, dataset.image_size)
+        ),
     )
     return model, tok, losses

@@ -93,7 +93,8 @@ def load_checkpoint(run_dir: str | os.PathLike) -> dict | None:
     return state
 
 
-def _world() -> tuple[int, int]:
+def rank_and_world() -> tuple[int, int]:
+    """(rank, world size) under torch.distributed, (0, 1) in a plain process."""
     import torch.distributed as dist
 
     if dist.is_available() and dist.is_initialized():
@@ -123,7 +124,7 @@ def fit(
 
     from hiroc.utils.metrics import MetricsLogger
 
-    rank, world = _world()
+    rank, world = rank_and_world()
     torch.manual_seed(cfg.seed)
     model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)

@@ -126,6 +126,22 @@ def _mean_scores(scores: list[dict]) -> dict:
     return out
 
 
+def cross_validate_files(
+    files: list,
+    cfg: PlannerSftConfig,
+    folds: int = 5,
+    replan_every: int = 20,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> dict:
+    """`cross_validate_planner` on demo files: their planner samples at `replan_every` and their
+    episode lengths, each file read once."""
+    from hiroc.data import load_task_demos, planner_samples
+
+    tasks = [load_task_demos(f) for f in files]
+    samples = [s for t in tasks for s in planner_samples(t, replan_every)]
+    return cross_validate_planner(samples, episode_lengths(tasks), cfg, folds, progress=progress)
+
+
 def cross_validate_planner(
     samples: list[PlanSample],
     episode_lengths: dict[str, int],

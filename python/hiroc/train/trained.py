@@ -9,7 +9,7 @@ statistics and its conditioning, so a folder alone is enough to run the model.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 from hiroc.models.executor import ExecutorConfig, ExecutorModel
 from hiroc.models.planner import PlannerConfig, PlannerModel
@@ -56,6 +56,18 @@ def load_planner(run_dir: str | os.PathLike, device: str = "cpu") -> TrainedPlan
     model = PlannerModel(PlannerConfig(**state["config"]["model"]), tok.vocab_size)
     model.load_state_dict(state["model"])
     return TrainedPlanner(model.eval(), tok, int(state["image_size"]))
+
+
+def executor_fields(executor: TrainedExecutor) -> dict:
+    """What an executor checkpoint carries besides the weights (`load_executor` reads it)."""
+    return {
+        "kind": "executor",
+        "tokenizer": executor.tokenizer.to_json(),
+        "conditioning": executor.conditioning,
+        "action_stats": executor.action_tokenizer.to_dict(),
+        "image_size": executor.image_size,
+        "executor_model": asdict(executor.model.config),
+    }
 
 
 def load_executor(run_dir: str | os.PathLike) -> TrainedExecutor:
