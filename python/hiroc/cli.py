@@ -206,7 +206,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     subgoal, Eq. 1) or the executor on D_exe (8x7 action tokens, Eq. 2; --conditioning subgoal
     for HiRoC's alignment, instruction for the flat baseline). Checkpoints go to OUT/checkpoint/;
     run the same command again to resume a killed run. Logs go to OUT/metrics.jsonl and OUT/tb/;
-    under torchrun every rank trains on its own batches and the gradients are averaged."""
+    under torchrun every rank trains on its own batches and the gradients are averaged (the
+    Qwen planner is sharded with FSDP)."""
     import dataclasses
     from pathlib import Path
 
@@ -221,7 +222,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     cfg = load_preset(args.config, args.model)
     if args.steps is not None:
         cfg = dataclasses.replace(cfg, steps=args.steps)
-    with _distributed(args.device) as (rank, _), _progress(cfg.steps, "step", rank == 0) as advance:
+    with (
+        _distributed(args.device) as (rank, _, device),
+        _progress(cfg.steps, "step", rank == 0) as advance,
+    ):
 
         def progress(step: int, loss: float) -> None:
             advance(1)
@@ -236,7 +240,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             ]
             train_qwen_planner(
                 samples, args.model_path, args.out, cfg.steps, progress=progress,
-                device=args.device, checkpoint_every=args.checkpoint_every,
+                device=device, checkpoint_every=args.checkpoint_every,
             )  # fmt: skip
             losses = json.loads((Path(args.out) / "checkpoint" / "trainer.json").read_text())[
                 "losses"
@@ -251,7 +255,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 run_dir=args.out,
                 checkpoint_every=args.checkpoint_every,
                 progress=progress,
-                device=args.device,
+                device=device,
             )
         else:
             stats = sorted({f.parent / "action_stats.json" for f in files})
@@ -266,7 +270,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 run_dir=args.out,
                 checkpoint_every=args.checkpoint_every,
                 progress=progress,
-                device=args.device,
+                device=device,
             )
     if not losses:
         print("nothing to train")
@@ -279,20 +283,26 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 @contextmanager
-def _distributed(device: str) -> Iterator[tuple[int, int]]:
-    """(rank, world size): under torchrun (WORLD_SIZE > 1) the process group is set up here
-    (gloo on CPU, NCCL on CUDA) and torn down after."""
+def _distributed(device: str) -> Iterator[tuple[int, int, str]]:
+    """(rank, world size, this rank's device): under torchrun (WORLD_SIZE > 1) the process group
+    is set up here (gloo on CPU, NCCL on CUDA, one GPU per local rank) and torn down after."""
     import os
 
+    import torch
     import torch.distributed as dist
 
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world == 1 or dist.is_initialized():
-        yield (dist.get_rank(), dist.get_world_size()) if dist.is_initialized() else (0, 1)
+        rank_world = (dist.get_rank(), dist.get_world_size()) if dist.is_initialized() else (0, 1)
+        yield (*rank_world, device)
         return
-    dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+    cuda = device.startswith("cuda")
+    if cuda and device == "cuda":
+        device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
+        torch.cuda.set_device(device)
+    dist.init_process_group("nccl" if cuda else "gloo")
     try:
-        yield dist.get_rank(), world
+        yield dist.get_rank(), world, device
     finally:
         dist.destroy_process_group()
 
@@ -321,14 +331,14 @@ def _cmd_rl(args: argparse.Namespace) -> int:
         raise ValueError(f"variant {cfg.variant!r} needs --planner RUN_DIR")
     executor = load_executor(args.executor)
     planner = load_planner(args.planner) if cfg.uses_planner else None
-    with _distributed(args.device) as (rank, world):
+    with _distributed(args.device) as (rank, world, device):
         with _progress(cfg.epochs, "epoch", show=rank == 0) as advance:
 
             def progress(epoch: int, row: dict) -> None:
                 advance(1)
 
             history = train_rl(
-                args.suite, executor, planner, cfg, args.out, progress, device=args.device
+                args.suite, executor, planner, cfg, args.out, progress, device=device
             )
     if rank == 0 and history:
         last = history[-1]

@@ -451,22 +451,53 @@ def checkpoint_backend(run_dir: str | os.PathLike) -> str | None:
     return None if state is None else state.get("backend")
 
 
-def _save(run_dir: str | os.PathLike, planner: QwenPlanner, opt, state: dict) -> Path:
-    """RUN/checkpoint/ written whole under a temporary name, then swapped in."""
-    run = Path(run_dir)
-    final = run / "checkpoint"
-    tmp = run / f".checkpoint.tmp{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    planner.model.save_pretrained(tmp)
-    torch.save(opt.state_dict(), tmp / "optimizer.pt")
-    (tmp / "trainer.json").write_text(json.dumps(state))
-    old = run / f".checkpoint.old{os.getpid()}"
-    if final.exists():
-        final.rename(old)
-    tmp.rename(final)
-    shutil.rmtree(old, ignore_errors=True)
-    return final
+def _shard(model: nn.Module) -> None:
+    """FSDP2 over the ranks: each decoder layer and vision block (the model's own
+    `_no_split_modules`) is one unit, the rest goes with the root. The frozen base weights are
+    sharded like the adapter, so a model too big for one device's replica still trains."""
+    from torch.distributed.fsdp import fully_shard
+
+    base = model.get_base_model() if hasattr(model, "get_base_model") else model
+    blocks = set(getattr(base, "_no_split_modules", None) or ())
+    for module in model.modules():
+        if type(module).__name__ in blocks:
+            fully_shard(module)
+    fully_shard(model)
+
+
+def _save(run_dir: str | os.PathLike, planner: QwenPlanner, opt, state: dict) -> None:
+    """RUN/checkpoint/ written whole under a temporary name, then swapped in. The full (gathered)
+    adapter and optimizer state are taken on every rank, as FSDP needs, and rank 0 writes them:
+    a checkpoint resumes under any number of ranks."""
+    import torch.distributed as dist
+    from torch.distributed.checkpoint.state_dict import (
+        StateDictOptions,
+        get_model_state_dict,
+        get_optimizer_state_dict,
+    )
+
+    from hiroc.train.loop import rank_and_world
+
+    full = StateDictOptions(full_state_dict=True, cpu_offload=True)
+    weights = get_model_state_dict(planner.model, options=full)
+    optimizer = get_optimizer_state_dict(planner.model, opt, options=full)
+    rank, world = rank_and_world()
+    if rank == 0:
+        run = Path(run_dir)
+        final = run / "checkpoint"
+        tmp = run / f".checkpoint.tmp{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        planner.model.save_pretrained(tmp, state_dict=weights)
+        torch.save(optimizer, tmp / "optimizer.pt")
+        (tmp / "trainer.json").write_text(json.dumps(state))
+        old = run / f".checkpoint.old{os.getpid()}"
+        if final.exists():
+            final.rename(old)
+        tmp.rename(final)
+        shutil.rmtree(old, ignore_errors=True)
+    if world > 1:
+        dist.barrier()  # no rank reads the checkpoint before it is whole
 
 
 def _frames(samples: Sequence) -> np.ndarray:
@@ -498,8 +529,13 @@ def train_qwen_planner(
     warm-up, cosine decay), gradient clipping, batches drawn from (seed, step) so a run that
     resumes from `run_dir`'s checkpoint continues as the uninterrupted one would; the
     checkpoint is written at the end and every `checkpoint_every` steps. On CUDA the forward
-    runs under bf16 autocast. Returns the trained planner, in eval mode."""
-    from hiroc.train.loop import cosine_lr
+    runs under bf16 autocast. Under torchrun the model is sharded with FSDP2 (`_shard`), every
+    rank draws its own batch and the gradients are averaged over ranks, so N ranks train on N
+    times the batch. Returns the trained planner, in eval mode (under torchrun: reloaded whole
+    from the checkpoint on every rank, since a sharded model cannot `generate` on its own)."""
+    from torch.distributed.checkpoint.state_dict import StateDictOptions, set_optimizer_state_dict
+
+    from hiroc.train.loop import cosine_lr, rank_and_world
 
     if not samples:
         raise ValueError("no planner samples to train on")
@@ -530,12 +566,16 @@ def train_qwen_planner(
         model = PeftModel.from_pretrained(base, Path(run_dir) / "checkpoint", is_trainable=True)
         _check_frozen(model)
     planner = QwenPlanner(model, tok, image_processor, MAX_NEW_TOKENS).to(device)
+    rank, world = rank_and_world()
+    if world > 1:
+        _shard(planner.model)
     params = [p for p in planner.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.0)
     start, losses = 0, []
     if state is not None:
-        opt.load_state_dict(
-            torch.load(Path(run_dir) / "checkpoint" / "optimizer.pt", weights_only=True)
+        saved = torch.load(Path(run_dir) / "checkpoint" / "optimizer.pt", weights_only=True)
+        set_optimizer_state_dict(
+            planner.model, opt, saved, options=StateDictOptions(full_state_dict=True)
         )
         start, losses = int(state["step"]), list(state["losses"])
 
@@ -566,7 +606,7 @@ def train_qwen_planner(
     cuda = str(device).startswith("cuda")
     planner.train()
     for step in range(start, steps):
-        rng = np.random.default_rng([seed, step])
+        rng = np.random.default_rng([seed, step] if world == 1 else [seed, step, rank])
         idx = rng.choice(len(samples), size=min(batch_size, len(samples)), replace=False)
         batch = planner.encode(
             frames[idx], [samples[i].prompt for i in idx], [samples[i].label for i in idx]
@@ -585,6 +625,8 @@ def train_qwen_planner(
         done = step + 1
         if done == steps or (checkpoint_every and done % checkpoint_every == 0):
             save(done)
+    if world > 1:
+        return load_qwen_planner(run_dir, device, dtype, model_path).model
     return planner.eval()
 
 
