@@ -60,6 +60,60 @@ def test_planner_writes_left_to_right(tok):
         encode_batch(images, ["word " * 100] * 2, ["x", "y"], tok, cfg)
 
 
+def greedy_by_forward(model, images, prompts, tok):
+    """The reference decoder: a full forward pass over the whole sequence per token."""
+    from hiroc.models.planner import encode_prompts
+
+    batch = encode_prompts(prompts, tok, model.config, truncate=True)
+    out = torch.full((len(prompts), 1), tok.bos_id, dtype=torch.long)
+    done = torch.zeros(len(prompts), dtype=torch.bool)
+    steps = []
+    for _ in range(model.config.max_label - 1):
+        logits = model(images, batch["prompt"], batch["prompt_pad"], out)[:, -1]
+        steps.append(logits)
+        nxt = logits.argmax(-1).masked_fill(done, tok.pad_id)
+        out = torch.cat([out, nxt[:, None]], 1)
+        done |= nxt == tok.eos_id
+    return out[:, 1:], steps
+
+
+def test_cached_decoding_matches_full_forward_passes(tok):
+    torch.manual_seed(0)
+    cfg = PlannerConfig(d_model=32, n_layers=2, n_heads=2, max_label=10)
+    model = PlannerModel(cfg, tok.vocab_size).eval()
+    images = torch.randint(0, 255, (3, 2, 32, 32, 3), dtype=torch.uint8)
+    # prompts of different lengths: the padded keys must stay out of the cached attention
+    prompts = ["Task: pick up the black bowl.", "Task: a.", "Task: lift it. Previous: none."]
+    ref, _ = greedy_by_forward(model, images, prompts, tok)
+    texts = []
+    for row in ref.tolist():
+        texts.append(tok.decode(row[: row.index(tok.eos_id)] if tok.eos_id in row else row))
+    assert model.generate(images, prompts, tok) == texts
+    # the step logits themselves agree, not just their argmax
+    from hiroc.models.planner import encode_prompts
+
+    batch = encode_prompts(prompts, tok, cfg)
+    prefix = model._prefix(images, batch["prompt"])
+    p = batch["prompt"].shape[1]
+    keep = torch.cat(
+        [torch.ones(3, prefix.shape[1] - p, dtype=torch.bool), ~batch["prompt_pad"]], 1
+    )
+    caches = [[] for _ in model.body.layers]
+    x = prefix
+    with torch.no_grad():
+        for layer, cache in zip(model.body.layers, caches):
+            x = model._cached_layer(layer, x, cache, keep)
+        label = torch.tensor([[tok.bos_id, 7, 9]] * 3)
+        full = model(images, batch["prompt"], batch["prompt_pad"], label)
+        for i in range(3):
+            keep = torch.cat([keep, torch.ones(3, 1, dtype=torch.bool)], 1)
+            x = model._label(label[:, i : i + 1], p + i)
+            for layer, cache in zip(model.body.layers, caches):
+                x = model._cached_layer(layer, x, cache, keep)
+            step = model.head(model.norm(x[:, -1]))
+            torch.testing.assert_close(step, full[:, i], atol=1e-5, rtol=1e-4)
+
+
 @pytest.mark.slow
 def test_planner_sft_learns_the_next_subgoal_on_held_out_episodes(tmp_path, tok):
     generate("spatial", 3, tmp_path, task_ids=[0, 1], camera_size=32)

@@ -75,22 +75,26 @@ class PlannerModel(nn.Module):
         nn.init.normal_(self.image.pos, std=0.02)
         nn.init.normal_(self.text_pos, std=0.02)
 
-    def _hidden(self, images, prompt, prompt_pad, label_in) -> torch.Tensor:
-        b, p, n = prompt.shape[0], prompt.shape[1], label_in.shape[1]
+    def _prefix(self, images, prompt) -> torch.Tensor:
+        """(B, K + P, d): the patch tokens of every camera, then the prompt's tokens."""
         views = images if images.ndim == 5 else images[:, None]  # (B, cameras, H, W, 3)
         img = torch.cat(
             [self.image(views[:, c]) + self.camera.weight[c] for c in range(views.shape[1])], 1
         )
-        k = img.shape[1]
-        text = self.embed(torch.cat([prompt, label_in], 1)) + self.text_pos[: p + n]
-        seg = torch.cat(
-            [
-                torch.zeros(k, dtype=torch.long),
-                torch.ones(p, dtype=torch.long),
-                torch.full((n,), 2, dtype=torch.long),
-            ]
-        ).to(images.device)
-        x = torch.cat([img, text], 1) + self.segment(seg)
+        p = prompt.shape[1]
+        text = self.embed(prompt) + self.text_pos[:p] + self.segment.weight[1]
+        return torch.cat([img + self.segment.weight[0], text], 1)
+
+    def _label(self, tokens, start: int) -> torch.Tensor:
+        """(B, N, d): subgoal tokens at text positions start, start + 1, ..."""
+        n = tokens.shape[1]
+        return self.embed(tokens) + self.text_pos[start : start + n] + self.segment.weight[2]
+
+    def _hidden(self, images, prompt, prompt_pad, label_in) -> torch.Tensor:
+        b, p, n = prompt.shape[0], prompt.shape[1], label_in.shape[1]
+        prefix = self._prefix(images, prompt)
+        x = torch.cat([prefix, self._label(label_in, p)], 1)
+        k = prefix.shape[1] - p
         s = k + p + n
         # prefix-LM: the prefix (image + prompt) attends to itself; the subgoal to the prefix and
         # to its own earlier tokens
@@ -119,22 +123,51 @@ class PlannerModel(nn.Module):
             logits.flatten(0, 1), batch["label_out"].flatten(), ignore_index=-100
         )
 
+    def _cached_layer(self, layer, x, cache: list, keep: torch.Tensor) -> torch.Tensor:
+        """One pre-norm encoder layer on the new positions `x` (B, T, d), their keys and values
+        appended to `cache` ([K, V], (B, heads, S, d_head)); `keep` (B, S + T) is False at keys
+        no query may see (padding). The new positions see every cached one and each other, which
+        is exact here: the prefix never looks at the subgoal, and a step adds one token."""
+        attn, heads = layer.self_attn, self.config.n_heads
+        b, t, d = x.shape
+        q, k, v = F.linear(layer.norm1(x), attn.in_proj_weight, attn.in_proj_bias).chunk(3, -1)
+        q, k, v = (z.view(b, t, heads, d // heads).transpose(1, 2) for z in (q, k, v))
+        if cache:
+            k, v = torch.cat([cache[0], k], 2), torch.cat([cache[1], v], 2)
+        cache[:] = [k, v]
+        o = F.scaled_dot_product_attention(q, k, v, attn_mask=keep[:, None, None, :])
+        x = x + attn.out_proj(o.transpose(1, 2).reshape(b, t, d))
+        return x + layer.linear2(layer.activation(layer.linear1(layer.norm2(x))))
+
     @torch.no_grad()
     def generate(self, images: torch.Tensor, prompts: list[str], tok: TextTokenizer) -> list[str]:
-        """Greedy decoding of one subgoal per image."""
+        """Greedy decoding of one subgoal per image. The image and prompt are encoded once and
+        each layer's keys and values kept, so a step costs one token's pass (same logits as
+        `forward`, which a test checks)."""
+        dev = self.head.weight.device
         batch = encode_prompts(prompts, tok, self.config, truncate=True)
-        b = len(prompts)
-        out = torch.full((b, 1), tok.bos_id, dtype=torch.long)
-        done = torch.zeros(b, dtype=torch.bool)
-        for _ in range(self.config.max_label - 1):
-            logits = self(images, batch["prompt"], batch["prompt_pad"], out)[:, -1]
-            nxt = logits.argmax(-1).masked_fill(done, tok.pad_id)
-            out = torch.cat([out, nxt[:, None]], 1)
+        prompt, pad = batch["prompt"].to(dev), batch["prompt_pad"].to(dev)
+        b, p = prompt.shape
+        x = self._prefix(torch.as_tensor(images).to(dev), prompt)
+        keep = torch.cat([torch.ones(b, x.shape[1] - p, dtype=torch.bool, device=dev), ~pad], 1)
+        caches: list[list] = [[] for _ in self.body.layers]
+        for layer, cache in zip(self.body.layers, caches):
+            x = self._cached_layer(layer, x, cache, keep)
+        nxt = torch.full((b,), tok.bos_id, dtype=torch.long, device=dev)
+        out: list[torch.Tensor] = []
+        done = torch.zeros(b, dtype=torch.bool, device=dev)
+        for i in range(self.config.max_label - 1):
+            keep = torch.cat([keep, torch.ones(b, 1, dtype=torch.bool, device=dev)], 1)
+            x = self._label(nxt[:, None], p + i)
+            for layer, cache in zip(self.body.layers, caches):
+                x = self._cached_layer(layer, x, cache, keep)
+            nxt = self.head(self.norm(x[:, -1])).argmax(-1).masked_fill(done, tok.pad_id)
+            out.append(nxt)
             done |= nxt == tok.eos_id
             if done.all():
                 break
         texts = []
-        for row in out[:, 1:].tolist():
+        for row in torch.stack(out, 1).tolist():
             if tok.eos_id in row:
                 row = row[: row.index(tok.eos_id)]
             texts.append(tok.decode(row))
