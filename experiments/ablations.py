@@ -35,7 +35,31 @@ def flat_executor(run) -> Path:
     return out
 
 
+def start_eval(run, cfg, folder: Path, planner) -> dict:
+    """The greedy evaluation (the RL run's own trials) of the SFT checkpoint a variant starts
+    from, as a history row at 0 env steps; cached per (executor, planner) pair, since several
+    variants share their starting point."""
+    from hiroc.evaluation import evaluate_policy
+    from hiroc.train.trained import load_executor
+    from hiroc.utils.io import atomic_write_json, read_json
+
+    path = run.out / "ablations" / f"start_{folder.name}{'_planner' if planner else ''}.json"
+    if not path.exists():
+        res = evaluate_policy(
+            run.suite, load_executor(folder), planner, cfg, cfg.task_ids, cfg.eval_trials
+        )
+        completion = sum(t["subgoal_completion"] for t in res["tasks"]) / len(res["tasks"])
+        atomic_write_json(
+            path, {"env_steps": 0, "eval/success": res["average"],
+                   "eval/subgoal_completion": completion, "tasks": res["tasks"]},
+        )  # fmt: skip
+    row = read_json(path)
+    row.pop("tasks")
+    return row
+
+
 def run_variant(run, variant: str, epochs: int, eval_every: int) -> list[dict]:
+    """The variant's history, led by the greedy evaluation of its starting checkpoint."""
     from hiroc.rl.trainer import train_rl
     from hiroc.train.trained import load_executor, load_planner
 
@@ -46,6 +70,7 @@ def run_variant(run, variant: str, epochs: int, eval_every: int) -> list[dict]:
     if not (folder / "checkpoint").exists():
         flat_executor(run)
     planner = load_planner(run.out / "planner") if cfg.uses_planner else None
+    first = start_eval(run, cfg, folder, planner) if eval_every else None
     t0 = time.perf_counter()
 
     def progress(epoch: int, row: dict) -> None:
@@ -56,7 +81,7 @@ def run_variant(run, variant: str, epochs: int, eval_every: int) -> list[dict]:
     out = run.out / "ablations" / variant
     history = train_rl(run.suite, load_executor(folder), planner, cfg, out, progress=progress)
     print(f"{variant}: {time.perf_counter() - t0:.0f} s")
-    return history
+    return [first, *history] if first else history
 
 
 def plot(curves: dict[str, list[dict]], path: Path, title: str) -> None:
@@ -89,7 +114,8 @@ def plot(curves: dict[str, list[dict]], path: Path, title: str) -> None:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="a finished (at least up to 'executor') hiroc run")
-    p.add_argument("--name", required=True, help="results name: docs/results/NAME.{md,png}")
+    p.add_argument("--name", required=True, help="results name: NAME.{md,png,json}")
+    p.add_argument("--results", default=str(ROOT / "docs" / "results"), help="results folder")
     p.add_argument(
         "--variants", nargs="+", default=["hiroc", "no-planner", "no-local", "no-global"]
     )
@@ -102,21 +128,22 @@ def main() -> int:
     state = read_json(Path(args.run) / "run.json")
     run = Run(args.run, state["suite"], state["preset"], state["variant"])
     curves = {v: run_variant(run, v, args.epochs, args.eval_every) for v in args.variants}
-    results = ROOT / "docs" / "results"
+    results = Path(args.results)
     results.mkdir(parents=True, exist_ok=True)
     title = (f"{run.suite}, tasks {run.run.task_ids}, preset {run.preset}: "
              f"{run.rl.num_envs} envs x {args.epochs} epochs")  # fmt: skip
     plot(curves, results / f"{args.name}.png", title)
     rows = ["| variant | first rollout success | last rollout success | last subgoal completion "
-            "| eval success (last) | env steps |", "|---|---|---|---|---|---|"]  # fmt: skip
+            "| eval success (SFT -> last) | env steps |", "|---|---|---|---|---|---|"]  # fmt: skip
     for v, hist in curves.items():
-        evals = [h["eval/success"] for h in hist if "eval/success" in h]
-        first, last = hist[0], hist[-1]
+        evals = [f"{100 * h['eval/success']:.1f}%" for h in hist if "eval/success" in h]
+        epochs = [h for h in hist if "rollout/success" in h]
+        first, last = epochs[0], epochs[-1]
         rows.append(
             f"| {v} | {100 * first['rollout/success']:.1f}% "
             f"| {100 * last['rollout/success']:.1f}% "
             f"| {100 * last['rollout/subgoal_completion']:.1f}% "
-            f"| {f'{100 * evals[-1]:.1f}%' if evals else '-'} | {last['env_steps']} |"
+            f"| {' -> '.join(evals) if evals else '-'} | {last['env_steps']} |"
         )
     (results / f"{args.name}.json").write_text(json.dumps(curves, indent=1))
     (results / f"{args.name}.md").write_text(

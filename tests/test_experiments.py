@@ -1,0 +1,54 @@
+"""The experiment scripts run end to end at micro sizes and write their results pages (into a
+temporary folder, not docs/results)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hiroc.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_script(name: str, *args: str) -> str:
+    cmd = [sys.executable, str(ROOT / "experiments" / name), *args]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return res.stdout
+
+
+@pytest.mark.slow
+def test_ablations_compare_variants_from_one_run(tmp_path, micro_preset):
+    run = tmp_path / "run"
+    argv = ["run", "--suite", "spatial", "--preset", str(micro_preset), "--out", str(run)]
+    assert main([*argv, "--until", "executor"]) == 0
+    out = run_script(
+        "ablations.py", "--run", str(run), "--name", "micro", "--results", str(tmp_path / "res"),
+        "--variants", "hiroc", "no-planner", "--epochs", "1", "--eval-every", "1",
+    )  # fmt: skip
+    assert "| hiroc |" in out and "| no-planner |" in out
+    curves = json.loads((tmp_path / "res" / "micro.json").read_text())
+    for variant in ("hiroc", "no-planner"):
+        first, *epochs = curves[variant]
+        assert first["env_steps"] == 0 and "eval/success" in first  # the SFT starting point
+        assert len(epochs) == 1 and "rollout/success" in epochs[0]
+    assert (run / "executor_flat" / "checkpoint").is_dir()  # no-planner's flat executor
+    assert (tmp_path / "res" / "micro.png").stat().st_size > 0
+    assert "![curves](micro.png)" in (tmp_path / "res" / "micro.md").read_text()
+
+
+@pytest.mark.slow
+def test_planner_accuracy_reports_every_suite_asked(tmp_path, micro_preset):
+    out = run_script(
+        "planner_accuracy.py", "--suites", "spatial", "--tasks", "0", "1",
+        "--demos-per-task", "2", "--size", "32", "--config", str(micro_preset), "--folds", "2",
+        "--work", str(tmp_path / "work"), "--results", str(tmp_path / "res"), "--name", "cv",
+    )  # fmt: skip
+    assert "| spatial | 4 |" in out  # 2 tasks x 2 demos held out across the folds
+    result = json.loads((tmp_path / "res" / "cv.json").read_text())
+    assert result["spatial"]["folds"] == 2 and result["spatial"]["tasks_without_demos"] == []
+    page = (tmp_path / "res" / "cv.md").read_text()
+    assert "## spatial" in page and "--tasks 0 1" in page
