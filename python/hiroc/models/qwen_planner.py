@@ -478,7 +478,8 @@ def _save(run_dir: str | os.PathLike, planner: QwenPlanner, opt, state: dict) ->
 
     from hiroc.train.loop import rank_and_world
 
-    full = StateDictOptions(full_state_dict=True, cpu_offload=True)
+    # only the adapter is gathered: the frozen base weights are already in the model folder
+    full = StateDictOptions(full_state_dict=True, cpu_offload=True, ignore_frozen_params=True)
     weights = get_model_state_dict(planner.model, options=full)
     optimizer = get_optimizer_state_dict(planner.model, opt, options=full)
     rank, world = rank_and_world()
