@@ -81,6 +81,7 @@ def run_variant(run, variant: str, epochs: int, eval_every: int) -> list[dict]:
     out = run.out / "ablations" / variant
     history = train_rl(run.suite, load_executor(folder), planner, cfg, out, progress=progress)
     print(f"{variant}: {time.perf_counter() - t0:.0f} s")
+    history = history[:epochs]  # a run folder may hold a longer run of the variant
     return [first, *history] if first else history
 
 
