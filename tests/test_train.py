@@ -129,3 +129,22 @@ def test_sft_under_two_gloo_ranks_keeps_the_ranks_in_step(demos, tmp_path):
         port = s.getsockname()[1]
     mp.spawn(_sft_rank, args=(2, port, str(demos), str(tmp_path)), nprocs=2)
     assert torch.equal(torch.load(tmp_path / "0.pt"), torch.load(tmp_path / "1.pt"))
+
+
+def test_a_failed_folder_write_leaves_the_previous_folder_whole(tmp_path):
+    from hiroc.utils.io import write_folder_atomically
+
+    final = tmp_path / "checkpoint"
+    write_folder_atomically(final, lambda d: (d / "a.txt").write_text("first"))
+
+    def broken(d):
+        (d / "a.txt").write_text("half")
+        raise RuntimeError("killed mid-write")
+
+    with pytest.raises(RuntimeError, match="killed"):
+        write_folder_atomically(final, broken)
+    assert (final / "a.txt").read_text() == "first"
+    assert [p.name for p in tmp_path.iterdir()] == ["checkpoint"]  # no half-written folder left
+    write_folder_atomically(final, lambda d: (d / "b.txt").write_text("second"))
+    assert sorted(p.name for p in final.iterdir()) == ["b.txt"]  # replaced whole
+    assert [p.name for p in tmp_path.iterdir()] == ["checkpoint"]

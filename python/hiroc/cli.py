@@ -230,14 +230,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
         def progress(step: int, loss: float) -> None:
             advance(1)
 
+        if args.model == "planner":
+            samples = [
+                s for f in files for s in planner_samples(load_task_demos(f), args.replan_every)
+            ]
         if args.model == "planner" and args.backend == "qwen2_5_vl":
             from hiroc.models.qwen_planner import train_qwen_planner
 
             if not args.model_path:
                 raise ValueError("--backend qwen2_5_vl needs --model-path (a local model folder)")
-            samples = [
-                s for f in files for s in planner_samples(load_task_demos(f), args.replan_every)
-            ]
             train_qwen_planner(
                 samples, args.model_path, args.out, cfg.steps, progress=progress,
                 device=device, checkpoint_every=args.checkpoint_every,
@@ -246,9 +247,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 "losses"
             ]
         elif args.model == "planner":
-            samples = [
-                s for f in files for s in planner_samples(load_task_demos(f), args.replan_every)
-            ]
             _, _, losses = train_planner(
                 samples,
                 cfg,
@@ -297,7 +295,7 @@ def _distributed(device: str) -> Iterator[tuple[int, int, str]]:
         yield (*rank_world, device)
         return
     cuda = device.startswith("cuda")
-    if cuda and device == "cuda":
+    if device == "cuda":
         device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
         torch.cuda.set_device(device)
     dist.init_process_group("nccl" if cuda else "gloo")

@@ -26,7 +26,6 @@ import contextlib
 import inspect
 import json
 import os
-import shutil
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -477,6 +476,7 @@ def _save(run_dir: str | os.PathLike, planner: QwenPlanner, opt, state: dict) ->
     )
 
     from hiroc.train.loop import rank_and_world
+    from hiroc.utils.io import write_folder_atomically
 
     # only the adapter is gathered: the frozen base weights are already in the model folder
     full = StateDictOptions(full_state_dict=True, cpu_offload=True, ignore_frozen_params=True)
@@ -484,19 +484,13 @@ def _save(run_dir: str | os.PathLike, planner: QwenPlanner, opt, state: dict) ->
     optimizer = get_optimizer_state_dict(planner.model, opt, options=full)
     rank, world = rank_and_world()
     if rank == 0:
-        run = Path(run_dir)
-        final = run / "checkpoint"
-        tmp = run / f".checkpoint.tmp{os.getpid()}"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        planner.model.save_pretrained(tmp, state_dict=weights)
-        torch.save(optimizer, tmp / "optimizer.pt")
-        (tmp / "trainer.json").write_text(json.dumps(state))
-        old = run / f".checkpoint.old{os.getpid()}"
-        if final.exists():
-            final.rename(old)
-        tmp.rename(final)
-        shutil.rmtree(old, ignore_errors=True)
+
+        def write(tmp: Path) -> None:
+            planner.model.save_pretrained(tmp, state_dict=weights)
+            torch.save(optimizer, tmp / "optimizer.pt")
+            (tmp / "trainer.json").write_text(json.dumps(state))
+
+        write_folder_atomically(Path(run_dir) / "checkpoint", write)
     if world > 1:
         dist.barrier()  # no rank reads the checkpoint before it is whole
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
@@ -20,6 +19,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from hiroc.utils.io import write_folder_atomically
 
 
 @dataclass
@@ -54,27 +55,22 @@ def save_checkpoint(
 ) -> Path:
     from safetensors.torch import save_file
 
-    final = Path(run_dir) / "checkpoint"
-    tmp = Path(run_dir) / f".checkpoint.tmp{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    save_file(
-        {k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp / "model.safetensors")
-    )
-    torch.save(opt.state_dict(), tmp / "optimizer.pt")
     state = {
         "step": step,
         "losses": losses,
         "config": asdict(config) if is_dataclass(config) else config,
         **(extra or {}),
     }
-    (tmp / "trainer.json").write_text(json.dumps(state))
-    old = Path(run_dir) / f".checkpoint.old{os.getpid()}"
-    if final.exists():
-        final.rename(old)
-    tmp.rename(final)
-    shutil.rmtree(old, ignore_errors=True)
-    return final
+
+    def write(tmp: Path) -> None:
+        save_file(
+            {k: v.contiguous() for k, v in model.state_dict().items()},
+            str(tmp / "model.safetensors"),
+        )
+        torch.save(opt.state_dict(), tmp / "optimizer.pt")
+        (tmp / "trainer.json").write_text(json.dumps(state))
+
+    return write_folder_atomically(Path(run_dir) / "checkpoint", write)
 
 
 def load_checkpoint(run_dir: str | os.PathLike) -> dict | None:
