@@ -215,9 +215,15 @@ sys.path.insert(0, {tests!r})
 from test_qwen_planner import STEPS, make_samples
 from hiroc.models import qwen_planner as qp
 dist.init_process_group("gloo")
+shard, sharded = qp._shard, []
+def spy(model):  # the run must really be sharded, not two replicas that happen to agree
+    shard(model)
+    sharded.append(any(type(p).__name__ == "DTensor" for p in model.parameters()))
+qp._shard = spy
 planner = qp.train_qwen_planner(make_samples(), {model!r}, {run!r}, steps=STEPS, lr=1e-2,
                                 batch_size=4)
 assert not any(type(p).__name__ == "DTensor" for p in planner.parameters())  # reloaded whole
+assert sharded == [True], sharded
 dist.destroy_process_group()
 """
 
