@@ -21,6 +21,8 @@ using tasks::SubgoalKind;
 constexpr double kPreGrasp = 0.10;  // m above a grasp before descending
 // the least carry height over the table: clears the cabinet (0.22), basket rim (0.15), stove
 constexpr double kCarryHeight = 0.22;
+// how far past a sideways region's near face an inserted object's origin goes at least
+constexpr double kMinInsert = 0.02;
 
 Matrix3d Frame(const Vector3d& x, const Vector3d& z) {
   Matrix3d r;
@@ -177,6 +179,17 @@ Vector3d ScriptedExpert::Entry(const std::string& target) const {
   return env_->world().PartPose(site.object, 0).linear() * Vector3d::UnitY();
 }
 
+Vector3d ScriptedExpert::Inserted(const tasks::Subgoal& place, const Vector3d& offset, double lift,
+                                   double depth) const {
+  Vector3d center;
+  double surface;
+  TargetSurface(place, &center, &surface);
+  const double half = env_->Site(place.target).half.y();  // Entry() is the site's y axis
+  Vector3d grip = center + (depth - half) * Entry(place.target) - offset;
+  grip.z() = surface + 0.012 + lift;
+  return grip;
+}
+
 void ScriptedExpert::TargetSurface(const tasks::Subgoal& g, Vector3d* center,
                                    double* surface) const {
   const sim::World& w = env_->world();
@@ -287,11 +300,15 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
         const Matrix3d r = level * AngleAxisd(tilt, about).toRotationMatrix();
         const Vector3d pre = p - kPreGrasp * r.col(2);
         double clear = GripperClearance(p, r, pre, object, 0.06);
+        const double closed = 0.5 * gr.width / std::cos(t) + 0.011;
         if (place_on && entry.squaredNorm() == 0) {  // and where it will set the object down
           const Vector3d down = place_grip(p);
-          const double closed = 0.5 * gr.width / std::cos(t) + 0.011;
           clear = std::min(clear, GripperClearance(down, r, down + Vector3d(0, 0, 0.1), object,
                                                    closed));
+        }
+        if (entry.squaredNorm() > 0) {  // the hand stays outside the opening it pushes into
+          const Vector3d in = Inserted(*place, pose.translation() - p, p.z() - bottom, kMinInsert);
+          clear = std::min(clear, GripperClearance(in, r, in - 0.15 * entry, object, closed));
         }
         const double cost = Angle(r, now) * 0.3 + 1.5 * std::abs(tilt) +
                             (p - w.EefPos()).head<2>().norm() + 50 * std::max(0.0, 0.015 - clear) +
@@ -303,6 +320,7 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
           best = total;
           point = p;
           rot = r;
+          held_span_ = closed;
         }
       }
     }
@@ -377,8 +395,17 @@ void ScriptedExpert::PlanPlace(const tasks::Subgoal& g) {
   const Vector3d offset = pose.translation() - w.EefPos();
   const Vector3d entry = Entry(g.target);
   if (entry.squaredNorm() > 0) {
-    // slide in (stopping short of the back so the hand stays outside), set down, back out
-    const Vector3d in = center - 0.04 * entry - offset;
+    // slide in as deep as the hand stays outside the opening, set down, back out
+    const double lift = w.EefPos().z() - bottom;
+    const double half = env_->Site(g.target).half.y();
+    Vector3d in = Inserted(g, offset, lift, kMinInsert);
+    for (double depth = half - 0.02; depth > kMinInsert; depth -= 0.005) {
+      const Vector3d p = Inserted(g, offset, lift, depth);
+      if (GripperClearance(p, w.EefRot(), p - 0.15 * entry, object, held_span_) > 0.004) {
+        in = p;
+        break;
+      }
+    }
     Add(Vector3d(in.x(), in.y(), w.EefPos().z()), w.EefRot(), 1, 0.008, 60);
     queue_.back().speed = 0.5;
     const Vector3d at = queue_.back().pos;

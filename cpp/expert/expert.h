@@ -64,6 +64,10 @@ class ScriptedExpert {
   void TargetSurface(const tasks::Subgoal& g, Eigen::Vector3d* center, double* surface) const;
   // Unit direction an object enters `target` along (zero: from above).
   Eigen::Vector3d Entry(const std::string& target) const;
+  // For a sideways insertion: the grip position that sets the held object (its origin at
+  // grip + `offset`, its bottom `lift` below the grip) down `depth` past the region's near face.
+  Eigen::Vector3d Inserted(const tasks::Subgoal& place, const Eigen::Vector3d& offset, double lift,
+                           double depth) const;
 
   tasks::TaskEnv* env_;
   ExpertConfig config_;
@@ -71,6 +75,7 @@ class ScriptedExpert {
   std::deque<Waypoint> queue_;
   int subgoal_ = -1;
   int steps_ = 0;
+  double held_span_ = 0.06;  // the fingers' half span on the grasp PlanApproach chose
 };
 
 }  // namespace hiroc::expert

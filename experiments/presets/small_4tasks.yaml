@@ -1,6 +1,6 @@
 # The issue-6 experiments (Long ablations, Goal cold start): the `small` preset's models, SFT and
-# RL settings, on four tasks of the suite (0, 1, 2, 4: Long's tasks 3 and 9 have no expert demos
-# yet) so that the RL variants fit in about an hour of a 2-core CPU. The planner takes 800 steps,
+# RL settings, on four tasks of the suite (0, 1, 2, 4: the expert did not solve Long's tasks 3 and
+# 9 when these runs were made) so that the RL variants fit in about an hour of a 2-core CPU. The planner takes 800 steps,
 # not 2000: its loss is flat by then.
 planner:
   model: {d_model: 128, n_layers: 3, n_heads: 4}

@@ -90,7 +90,9 @@ TEST_P(SolvesTask, FromThreeSampledInitStates) {
 
 INSTANTIATE_TEST_SUITE_P(Libero, SolvesTask,
                          testing::Values(std::make_tuple(Suite::kSpatial, 0),
-                                         std::make_tuple(Suite::kObject, 6)),
+                                         std::make_tuple(Suite::kObject, 6),
+                                         // a sideways insertion through the microwave door
+                                         std::make_tuple(Suite::kLong, 9)),
                          [](const testing::TestParamInfo<SolvesTask::ParamType>& info) {
                            return tasks::SuiteName(std::get<0>(info.param)) + "_" +
                                   std::to_string(std::get<1>(info.param));
