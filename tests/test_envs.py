@@ -576,6 +576,22 @@ def test_gymnasium_env_passes_the_env_checker():
     env.close()
 
 
+def test_gymnasium_env_rejects_bad_actions_like_the_pool():
+    env = gym.make("hiroc/LIBERO-Spatial-v0", task_id=0, camera_size=32).unwrapped
+    env.reset(seed=0)
+    for action, error, message in [
+        (np.zeros(6), ValueError, r"shape \(7,\), got \(6,\)"),
+        (np.zeros(7, bool), TypeError, "float array.*bool"),
+        (["0"] * 7, TypeError, "float array"),
+        (np.r_[np.zeros(6), np.nan], ValueError, "env 0 has NaN at index 6"),
+    ]:
+        with pytest.raises(error, match=message):
+            env.step(action)
+    _, _, _, _, info = env.step([0] * 7)  # integers are real numbers; still usable
+    assert info["episode_step"] == 1
+    env.close()
+
+
 def test_gymnasium_render_mode_gives_the_agentview_frame():
     env = gym.make("hiroc/LIBERO-Spatial-v0", task_id=0, camera_size=64, render_mode="rgb_array")
     obs, _ = env.reset(seed=0)

@@ -40,6 +40,8 @@ def test_every_stage_runs_and_leaves_its_outputs(micro_run):
     assert videos and all(v.startswith("spatial_task") for v in videos)
     report = (out / "report.md").read_text()
     assert "spatial" in report and "case_study.png" in report
+    for stage in STAGES:  # the stage table lists every stage, the report's own included
+        assert f"| {stage} | yes |" in report, stage
 
 
 def test_a_finished_run_skips_every_stage(micro_run, capsys):

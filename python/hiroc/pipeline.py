@@ -102,6 +102,10 @@ class Run:
                 seconds = time.perf_counter() - t0
                 self.state["stages"][stage] = {"done": True, "seconds": round(seconds, 1)}
                 self._save_state()
+                if stage == "report":  # once more, so that its stage table lists the report too
+                    from hiroc.report import write_report
+
+                    write_report(self.out)
                 log(f"[{stage}] {note} ({seconds:.0f} s)")
             if stage == until:
                 break

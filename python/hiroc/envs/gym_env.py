@@ -96,7 +96,7 @@ class LiberoEnv(gym.Env):
         return self._single(obs), self._single_info(info)
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
-        a = np.asarray(action, dtype=np.float64)
+        a = np.asarray(action)  # the pool checks the dtype (real numbers only) and NaN
         if a.shape != (7,):
             raise ValueError(f"action must have shape (7,), got {a.shape}")
         obs, reward, terminated, truncated, info = self.pool.step(a[None])

@@ -219,7 +219,7 @@ class EnvPool:
             raise RuntimeError("call reset() before the first step")
         a = np.asarray(actions)
         if a.dtype.kind not in "fiu" or a.dtype == np.bool_:
-            raise TypeError(f"actions must be a float array, got dtype {a.dtype}")
+            raise TypeError(f"actions must be a float array (or integers), got dtype {a.dtype}")
         if a.shape != (self.num_envs, 7):
             raise ValueError(f"actions must have shape ({self.num_envs}, 7), got {a.shape}")
         mask = None
