@@ -203,7 +203,9 @@ def test_cli_trains_a_qwen_planner_that_loads_as_the_planner(tmp_path):
     model = build_tiny_qwen(tmp_path / "tiny-qwen")
     argv = ["train", "planner", "--backend", "qwen2_5_vl", "--data", str(data), "--steps", "2",
             "--out", str(tmp_path / "run")]  # fmt: skip
-    assert main([*argv, "--model-path", str(model)]) == 0
+    assert main([*argv, "--model-path", str(model), "--lr", "3e-3", "--batch-size", "2"]) == 0
+    trainer = json.loads((tmp_path / "run" / "checkpoint" / "trainer.json").read_text())
+    assert trainer["config"]["lr"] == 3e-3 and trainer["config"]["batch_size"] == 2
     planner = load_planner(tmp_path / "run")
     assert planner.image_size == 32 and planner.tokenizer is None
     assert main(argv) == 2  # no --model-path: a clear error

@@ -69,6 +69,11 @@ def test_cli_trains_both_models(demos, tmp_path, capsys):
         == 0
     )
     assert "planner: 3 steps" in capsys.readouterr().out
+    argv = ["train", "planner", "--data", str(demos), "--out", str(tmp_path / "p2"), "--steps",
+            "2", "--lr", "5e-4", "--batch-size", "3"]  # fmt: skip
+    assert main(argv) == 0
+    config = load_checkpoint(tmp_path / "p2")["config"]
+    assert config["lr"] == 5e-4 and config["batch_size"] == 3
     assert (
         main(
             [

@@ -220,8 +220,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if not files:
         raise FileNotFoundError(f"{args.data}: no *_demo.hdf5 files (run 'hiroc data generate')")
     cfg = load_preset(args.config, args.model)
-    if args.steps is not None:
-        cfg = dataclasses.replace(cfg, steps=args.steps)
+    overrides = {"steps": args.steps, "lr": args.lr, "batch_size": args.batch_size}
+    cfg = dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
     with (
         _distributed(args.device) as (rank, _, device),
         _progress(cfg.steps, "step", rank == 0) as advance,
@@ -235,13 +235,17 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 s for f in files for s in planner_samples(load_task_demos(f), args.replan_every)
             ]
         if args.model == "planner" and args.backend == "qwen2_5_vl":
-            from hiroc.models.qwen_planner import train_qwen_planner
+            from hiroc.models.qwen_planner import QWEN_BATCH, QWEN_LR, train_qwen_planner
 
             if not args.model_path:
                 raise ValueError("--backend qwen2_5_vl needs --model-path (a local model folder)")
+            # the presets' lr and batch size are for the built-in models trained from scratch;
+            # LoRA on Qwen takes its own unless the flags give them
             train_qwen_planner(
-                samples, args.model_path, args.out, cfg.steps, progress=progress,
-                device=device, checkpoint_every=args.checkpoint_every,
+                samples, args.model_path, args.out, cfg.steps,
+                lr=args.lr or QWEN_LR, batch_size=args.batch_size or QWEN_BATCH, seed=cfg.seed,
+                warmup=min(cfg.warmup, cfg.steps // 10), grad_clip=cfg.grad_clip,
+                progress=progress, device=device, checkpoint_every=args.checkpoint_every,
             )  # fmt: skip
             losses = json.loads((Path(args.out) / "checkpoint" / "trainer.json").read_text())[
                 "losses"
@@ -575,6 +579,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, metavar="DIR", help="folder of demo files")
     p.add_argument("--out", required=True, metavar="RUN_DIR", help="checkpoints go here")
     p.add_argument("--steps", type=int, help="override the preset's step count")
+    p.add_argument(
+        "--lr", type=float, help="override the peak learning rate (qwen2_5_vl default 2e-4)"
+    )
+    p.add_argument(
+        "--batch-size", type=int, help="override the batch size per rank (qwen2_5_vl default 4)"
+    )
     p.add_argument(
         "--conditioning",
         choices=("subgoal", "instruction"),

@@ -505,13 +505,16 @@ def _frames(samples: Sequence) -> np.ndarray:
     return np.stack([s.image for s in samples])
 
 
+QWEN_LR, QWEN_BATCH = 2e-4, 4  # LoRA SFT defaults
+
+
 def train_qwen_planner(
     samples: Sequence,
     model_path: str | os.PathLike,
     run_dir: str | os.PathLike,
     steps: int,
-    lr: float = 2e-4,
-    batch_size: int = 4,
+    lr: float = QWEN_LR,
+    batch_size: int = QWEN_BATCH,
     seed: int = 0,
     progress: Callable[[int, float], None] | None = None,
     device: str = "cpu",
