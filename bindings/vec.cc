@@ -73,6 +73,8 @@ vec::StepBuffers Buffers(const EnvPool& p, const py::dict& b) {
   out.subgoal_done = Buffer<int32_t>(b, "subgoal_done", {n, p.max_subgoals()});
   out.episode_step = Buffer<int32_t>(b, "episode_step", {n});
   out.final_rgb = Buffer<uint8_t>(b, "final_rgb", {n, c, h, w, 3});
+  out.final_depth = Buffer<float>(b, "final_depth", {n, c, h, w});
+  out.final_seg = Buffer<int32_t>(b, "final_seg", {n, c, h, w});
   out.final_proprio = Buffer<float>(b, "final_proprio", {n, vec::kProprioSize});
   out.reset_mask = Buffer<uint8_t>(b, "reset_mask", {n});
   if (!p.config().render && (out.rgb || out.depth || out.seg)) {

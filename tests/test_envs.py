@@ -319,7 +319,7 @@ def test_next_step_autoreset_marks_the_reset_in_info():
 
 
 def test_same_step_autoreset_returns_the_new_episode_and_the_final_obs():
-    kwargs = dict(cameras=["agentview"], camera_size=32)
+    kwargs = dict(cameras=["agentview"], camera_size=32, depth=True, segmentation=True)
     zeros = np.zeros((1, 7))
     nxt = EnvPool("spatial", [1], autoreset="next_step", **kwargs)
     same = EnvPool("spatial", [1], autoreset="same_step", **kwargs)
@@ -336,7 +336,8 @@ def test_same_step_autoreset_returns_the_new_episode_and_the_final_obs():
     assert truncated.tolist() == [True] and not terminated.any() and reward.tolist() == [0]
     assert info["reset"].tolist() == [True]
     final = info["final_obs"]
-    assert final.keys() == obs.keys() == {"agentview_image", "state"}
+    keys = {"agentview_image", "agentview_depth", "agentview_segmentation", "state"}
+    assert final.keys() == obs.keys() == keys
     for key in obs:
         assert np.array_equal(final[key], end[key]), key  # the finished episode's last obs
         assert np.array_equal(obs[key], restart[key]), key  # the new episode's first obs

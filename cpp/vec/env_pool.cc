@@ -312,10 +312,16 @@ void EnvPool::Step(const double* actions, const StepBuffers& out, const uint8_t*
     if (is_active(i) && envs_[i]->needs_reset) done.push_back(i);
   }
   const int cams = static_cast<int>(config_.cameras.size());
-  const size_t per_env = static_cast<size_t>(cams) * config_.height * config_.width * 3;
+  const size_t pixels = static_cast<size_t>(cams) * config_.height * config_.width;
   for (int i : done) {
     if (out.final_rgb && out.rgb) {
-      std::memcpy(out.final_rgb + i * per_env, out.rgb + i * per_env, per_env);
+      std::memcpy(out.final_rgb + i * pixels * 3, out.rgb + i * pixels * 3, pixels * 3);
+    }
+    if (out.final_depth && out.depth) {
+      std::memcpy(out.final_depth + i * pixels, out.depth + i * pixels, pixels * sizeof(float));
+    }
+    if (out.final_seg && out.seg) {
+      std::memcpy(out.final_seg + i * pixels, out.seg + i * pixels, pixels * sizeof(int32_t));
     }
     if (out.final_proprio && out.proprio) {
       std::memcpy(out.final_proprio + i * kProprioSize, out.proprio + i * kProprioSize,

@@ -54,6 +54,8 @@ struct StepBuffers {
   // are left as they are) and which envs were reset this step. The obs rows of reset envs then
   // show the new episode; every other output row describes the step that finished.
   uint8_t* final_rgb = nullptr;
+  float* final_depth = nullptr;
+  int32_t* final_seg = nullptr;
   float* final_proprio = nullptr;
   uint8_t* reset_mask = nullptr;     // (N,)
 };

@@ -299,16 +299,20 @@ class EnvPool:
                 b["final_proprio"] = np.zeros((n, 8), np.float32)
                 if c:
                     b["final_rgb"] = np.zeros((n, c, h, w, 3), np.uint8)
+                    if self.depth:
+                        b["final_depth"] = np.zeros((n, c, h, w), np.float32)
+                    if self.segmentation:
+                        b["final_seg"] = np.zeros((n, c, h, w), np.int32)
         return b
 
     def _observation(self, b: dict[str, np.ndarray], prefix: str = "") -> dict[str, np.ndarray]:
         obs: dict[str, np.ndarray] = {}
         for k, cam in enumerate(self.cameras):
             obs[f"{cam}_image"] = b[prefix + "rgb"][:, k]
-            if not prefix and self.depth:
-                obs[f"{cam}_depth"] = b["depth"][:, k]
-            if not prefix and self.segmentation:
-                obs[f"{cam}_segmentation"] = b["seg"][:, k]
+            if self.depth:
+                obs[f"{cam}_depth"] = b[prefix + "depth"][:, k]
+            if self.segmentation:
+                obs[f"{cam}_segmentation"] = b[prefix + "seg"][:, k]
         obs["state"] = b[prefix + "proprio"]
         return obs
 
