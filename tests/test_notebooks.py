@@ -1,5 +1,6 @@
-"""The notebooks in notebooks/ run top to bottom: the quick start, then the tiny-training notebook
-on the micro preset of conftest.py (it creates the run), then the analysis notebook on that run."""
+"""The notebooks in notebooks/ run top to bottom as a user runs them: the quick start, then the
+training notebook on its defaults (the tiny preset on Object, about 12 minutes on two cores; it
+creates the run), then the analysis notebook on that run."""
 
 from pathlib import Path
 
@@ -19,7 +20,7 @@ def run_notebook(name: str, cwd: Path):
     notebook (the file on disk is not touched) after checking that no cell failed."""
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
     client = nbclient.NotebookClient(
-        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(cwd)}}
+        nb, timeout=1800, kernel_name="python3", resources={"metadata": {"path": str(cwd)}}
     )
     client.execute()  # raises CellExecutionError naming the cell on the first error
     errors = [o for c in nb.cells for o in c.get("outputs", []) if o.output_type == "error"]
@@ -50,13 +51,13 @@ def displayed(nb, mime: str) -> int:
 
 
 @pytest.fixture
-def notebook_env(tmp_path, monkeypatch, micro_preset):
-    preset = micro_preset
+def notebook_env(tmp_path, monkeypatch):
     run_dir = tmp_path / "run"
-    # the kernel inherits the environment of this process
-    monkeypatch.setenv("HIROC_PRESET", str(preset))
+    # the kernel inherits the environment of this process: the run goes to a temporary folder,
+    # with the notebook's own preset and suite
+    for name in ("HIROC_PRESET", "HIROC_SUITE"):
+        monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("HIROC_RUN_DIR", str(run_dir))
-    monkeypatch.setenv("HIROC_SUITE", "spatial")
     # headless like Agg, but the figures are drawn and come back as image/png outputs
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
     monkeypatch.setenv("JUPYTER_PLATFORM_DIRS", "1")  # no path-migration DeprecationWarning
