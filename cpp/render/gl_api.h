@@ -47,7 +47,9 @@ namespace hiroc::render {
   X(PFNGLBINDRENDERBUFFERPROC, BindRenderbuffer)                                            \
   X(PFNGLRENDERBUFFERSTORAGEPROC, RenderbufferStorage) X(PFNGLDRAWBUFFERSPROC, DrawBuffers) \
   X(PFNGLREADBUFFERPROC, ReadBuffer) X(PFNGLTEXIMAGE3DPROC, TexImage3D)                      \
-  X(PFNGLTEXPARAMETERIPROC, TexParameteri) X(PFNGLGENERATEMIPMAPPROC, GenerateMipmap)
+  X(PFNGLTEXPARAMETERIPROC, TexParameteri) X(PFNGLGENERATEMIPMAPPROC, GenerateMipmap)     \
+  X(PFNGLFRAMEBUFFERTEXTUREPROC, FramebufferTexture)                                        \
+  X(PFNGLFRAMEBUFFERTEXTURELAYERPROC, FramebufferTextureLayer)
 
 struct GlApi {
 #define HIROC_GL_MEMBER(type, name) type name = nullptr;

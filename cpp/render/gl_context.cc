@@ -62,6 +62,8 @@ class OsmesaContext : public GlContext {
     ctx_ = create_(attribs, nullptr);
     if (!ctx_) throw std::runtime_error("OSMesa could not create an OpenGL 3.3 core context");
     MakeCurrent();
+    name_ = "osmesa (" + Renderer(*this) + ")";
+    Release();
   }
   ~OsmesaContext() override {
     if (ctx_) destroy_(ctx_);
@@ -73,10 +75,11 @@ class OsmesaContext : public GlContext {
       throw std::runtime_error("OSMesaMakeCurrent failed");
     }
   }
+  void Release() override { make_current_(nullptr, nullptr, 0, 0, 0); }
   void* GetProcAddress(const char* name) const override {
     return reinterpret_cast<void*>(get_proc_(name));
   }
-  std::string name() const override { return "osmesa (" + Renderer(*this) + ")"; }
+  std::string name() const override { return name_; }
 
  private:
   using CreateFn = void* (*)(const int*, void*);
@@ -90,6 +93,7 @@ class OsmesaContext : public GlContext {
   DestroyFn destroy_ = nullptr;
   GetProcFn get_proc_ = nullptr;
   unsigned char pixel_[4] = {};
+  std::string name_;
 };
 
 // ---- EGL (enums from EGL/egl.h and eglext.h) ----
@@ -150,10 +154,12 @@ class EglContext : public GlContext {
     ctx_ = create(display_, config, nullptr, ctx_attribs);
     if (!ctx_) throw std::runtime_error("EGL could not create an OpenGL 3.3 core context");
     MakeCurrent();
+    name_ = "egl (" + Renderer(*this) + ")";
+    Release();
   }
   ~EglContext() override {
     if (ctx_) {
-      make_current_(display_, nullptr, nullptr, nullptr);
+      Release();
       destroy_(display_, ctx_);
     }
     // the display is shared process-wide by EGL; terminating it would break other contexts
@@ -164,10 +170,11 @@ class EglContext : public GlContext {
       throw std::runtime_error("eglMakeCurrent failed");
     }
   }
+  void Release() override { make_current_(display_, nullptr, nullptr, nullptr); }
   void* GetProcAddress(const char* name) const override {
     return reinterpret_cast<void*>(get_proc_(name));
   }
-  std::string name() const override { return "egl (" + Renderer(*this) + ")"; }
+  std::string name() const override { return name_; }
 
  private:
   using GetProcFn = void (*(*)(const char*))();
@@ -179,6 +186,7 @@ class EglContext : public GlContext {
   MakeCurrentFn make_current_ = nullptr;
   unsigned (*destroy_)(void*, void*) = nullptr;
   unsigned (*terminate_)(void*) = nullptr;
+  std::string name_;
 };
 
 }  // namespace

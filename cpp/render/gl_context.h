@@ -18,6 +18,8 @@ class GlContext {
   virtual ~GlContext() = default;
   // Binds the context to the calling thread (a context is current on one thread at a time).
   virtual void MakeCurrent() = 0;
+  // Unbinds it from the calling thread, so another thread may bind it next.
+  virtual void Release() = 0;
   virtual void* GetProcAddress(const char* name) const = 0;
   virtual std::string name() const = 0;  // e.g. "osmesa (llvmpipe ...)"
 
@@ -26,6 +28,18 @@ class GlContext {
   // to install; asking for the other backend than the process already uses raises too (the two
   // share Mesa's GL dispatch and cannot be mixed).
   static std::unique_ptr<GlContext> Create(GlBackend backend = GlBackend::kAuto);
+};
+
+// Binds a context for one scope: renderers on a thread pool run on whichever thread is free.
+class CurrentContext {
+ public:
+  explicit CurrentContext(GlContext& ctx) : ctx_(ctx) { ctx_.MakeCurrent(); }
+  ~CurrentContext() { ctx_.Release(); }
+  CurrentContext(const CurrentContext&) = delete;
+  CurrentContext& operator=(const CurrentContext&) = delete;
+
+ private:
+  GlContext& ctx_;
 };
 
 }  // namespace hiroc::render

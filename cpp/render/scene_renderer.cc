@@ -2,9 +2,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <unordered_map>
 
 #include "cpp/render/gl_api.h"
@@ -25,6 +27,22 @@ namespace {
 
 constexpr double kFar = 10.0;
 constexpr int kMaxImageSide = 4096;
+// Views are drawn in passes, each view into its own layer of a layered framebuffer. llvmpipe
+// rasterises a pass as one scene of 64x64-pixel bins, so its threads share the pass's views
+// (one 128x128 view alone is 4 bins, too few to keep two threads busy) and pay the per-scene
+// hand-off once per pass. Every pass of a round has its own framebuffer and all are drawn before
+// any is read back: this thread then shades and bins the next pass while the rasteriser threads
+// fill the last one (reading a framebuffer back waits for everything queued).
+constexpr int kViewsPerPass = 16;
+constexpr size_t kMaxRoundBytes = size_t{64} << 20;  // render targets of one round
+
+// Whether llvmpipe rasterises on its own threads (LP_NUM_THREADS, by default one per core on a
+// multi-core machine). Without them it rasterises in the calling thread, where views drawn one at
+// a time into one framebuffer stay in cache and batching them only costs (about 12% measured).
+bool RasteriserThreads() {
+  const char* lp = std::getenv("LP_NUM_THREADS");
+  return lp ? std::atoi(lp) > 0 : std::thread::hardware_concurrency() > 1;
+}
 
 Isometry3d PoseFrom(const Vector3d& pos, const Quaterniond& q) {
   Isometry3d t = Isometry3d::Identity();
@@ -145,10 +163,16 @@ CameraView EyeInHandCamera(const sim::World& world) {
 struct SceneRenderer::Gl {
   explicit Gl(const GlContext& ctx) : api(ctx) {}
   GlApi api;
-  GLuint program = 0, fbo = 0, color_rb = 0, seg_rb = 0, depth_rb = 0;
+  GLuint program = 0;
+  struct Target {  // one pass's layered framebuffer
+    GLuint fbo = 0, color = 0, seg = 0, depth = 0;
+  };
+  std::vector<Target> targets;
+  int layers = 0;        // of every target
+  GLuint read_fbo = 0;   // one layer of a target at a time, for read-back
   GLuint body_buffer = 0, body_texture = 0, patterns = 0;
   size_t body_capacity = 0;  // floats
-  GLint u_patterns = -1, u_bodies = -1, u_body_base = -1, u_view_proj = -1, u_cam_pos = -1, u_ambient = -1,
+  GLint u_patterns = -1, u_bodies = -1, u_body_base = -1, u_view_proj = -1, u_layer = -1, u_cam_pos = -1, u_ambient = -1,
         u_light_dir = -1, u_light_color = -1, u_backdrop = -1, u_table_color = -1, u_wall_color = -1, u_floor_color = -1;
 
   void Check(const char* what) const {
@@ -188,6 +212,7 @@ SceneRenderer::SceneRenderer(int height, int width, const std::vector<Camera>& c
   }
   if (cameras.empty()) throw std::invalid_argument("at least one camera is needed");
   ctx_ = GlContext::Create(backend);
+  const CurrentContext current(*ctx_);
   gl_ = std::make_unique<Gl>(*ctx_);
   const GlApi& g = gl_->api;
   const GLuint vs = gl_->Compile(GL_VERTEX_SHADER, kVertexShader);
@@ -210,6 +235,7 @@ SceneRenderer::SceneRenderer(int height, int width, const std::vector<Camera>& c
   gl_->u_patterns = g.GetUniformLocation(p, "u_patterns");
   gl_->u_body_base = g.GetUniformLocation(p, "u_body_base");
   gl_->u_view_proj = g.GetUniformLocation(p, "u_view_proj");
+  gl_->u_layer = g.GetUniformLocation(p, "u_layer");
   gl_->u_cam_pos = g.GetUniformLocation(p, "u_cam_pos");
   gl_->u_ambient = g.GetUniformLocation(p, "u_ambient");
   gl_->u_light_dir = g.GetUniformLocation(p, "u_light_dir");
@@ -220,10 +246,6 @@ SceneRenderer::SceneRenderer(int height, int width, const std::vector<Camera>& c
   gl_->u_floor_color = g.GetUniformLocation(p, "u_floor_color");
   g.GenBuffers(1, &gl_->body_buffer);
   g.GenTextures(1, &gl_->body_texture);
-  g.GenFramebuffers(1, &gl_->fbo);
-  g.GenRenderbuffers(1, &gl_->color_rb);
-  g.GenRenderbuffers(1, &gl_->seg_rb);
-  g.GenRenderbuffers(1, &gl_->depth_rb);
   const std::vector<uint8_t> patterns = MakePatterns();
   g.GenTextures(1, &gl_->patterns);
   g.BindTexture(GL_TEXTURE_2D_ARRAY, gl_->patterns);
@@ -237,12 +259,12 @@ SceneRenderer::SceneRenderer(int height, int width, const std::vector<Camera>& c
   g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_WRAP_T, GL_REPEAT);
   g.Enable(GL_DEPTH_TEST);
   gl_->Check("renderer setup");
-  MakeFramebuffer();
+  g.GenFramebuffers(1, &gl_->read_fbo);
 }
 
 SceneRenderer::~SceneRenderer() {
   if (!gl_) return;
-  ctx_->MakeCurrent();
+  const CurrentContext current(*ctx_);
   const GlApi& g = gl_->api;
   for (auto& s : slots_) {
     if (!s) continue;
@@ -253,10 +275,8 @@ SceneRenderer::~SceneRenderer() {
   g.DeleteBuffers(1, &gl_->body_buffer);
   g.DeleteTextures(1, &gl_->body_texture);
   g.DeleteTextures(1, &gl_->patterns);
-  g.DeleteFramebuffers(1, &gl_->fbo);
-  g.DeleteRenderbuffers(1, &gl_->color_rb);
-  g.DeleteRenderbuffers(1, &gl_->seg_rb);
-  g.DeleteRenderbuffers(1, &gl_->depth_rb);
+  DeleteTargets();
+  g.DeleteFramebuffers(1, &gl_->read_fbo);
   g.DeleteProgram(gl_->program);
 }
 
@@ -309,7 +329,7 @@ void SceneRenderer::SetScene(int slot, const tasks::TaskEnv& env) {
     }
   }
 
-  ctx_->MakeCurrent();
+  const CurrentContext current(*ctx_);
   const GlApi& g = gl_->api;
   if (slot >= static_cast<int>(slots_.size())) slots_.resize(slot + 1);
   if (!slots_[slot]) {
@@ -349,23 +369,50 @@ void SceneRenderer::SetScene(int slot, const tasks::TaskEnv& env) {
   gl_->Check("scene upload");
 }
 
-void SceneRenderer::MakeFramebuffer() {
+void SceneRenderer::DeleteTargets() {
   const GlApi& g = gl_->api;
-  g.BindFramebuffer(GL_FRAMEBUFFER, gl_->fbo);
-  g.BindRenderbuffer(GL_RENDERBUFFER, gl_->color_rb);
-  g.RenderbufferStorage(GL_RENDERBUFFER, GL_RGBA8, width_, height_);
-  g.FramebufferRenderbuffer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_RENDERBUFFER, gl_->color_rb);
-  g.BindRenderbuffer(GL_RENDERBUFFER, gl_->seg_rb);
-  g.RenderbufferStorage(GL_RENDERBUFFER, GL_R32I, width_, height_);
-  g.FramebufferRenderbuffer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT1, GL_RENDERBUFFER, gl_->seg_rb);
-  g.BindRenderbuffer(GL_RENDERBUFFER, gl_->depth_rb);
-  g.RenderbufferStorage(GL_RENDERBUFFER, GL_DEPTH_COMPONENT32F, width_, height_);
-  g.FramebufferRenderbuffer(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, gl_->depth_rb);
-  if (g.CheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE) {
-    throw std::runtime_error("the offscreen framebuffer (" + std::to_string(width_) + "x" +
-                             std::to_string(height_) + ") is incomplete");
+  for (const Gl::Target& t : gl_->targets) {
+    g.DeleteFramebuffers(1, &t.fbo);
+    const GLuint textures[3] = {t.color, t.seg, t.depth};
+    g.DeleteTextures(3, textures);
   }
+  gl_->targets.clear();
+}
+
+void SceneRenderer::EnsureTargets(int count, int layers) {
+  if (count <= static_cast<int>(gl_->targets.size()) && layers <= gl_->layers) return;
+  const GlApi& g = gl_->api;
+  layers = std::max(layers, gl_->layers);
+  count = std::max(count, static_cast<int>(gl_->targets.size()));
+  DeleteTargets();
+  const auto make = [&](GLuint* tex, GLenum internal, GLenum format, GLenum type) {
+    g.GenTextures(1, tex);
+    g.BindTexture(GL_TEXTURE_2D_ARRAY, *tex);
+    g.TexImage3D(GL_TEXTURE_2D_ARRAY, 0, static_cast<GLint>(internal), width_, height_, layers, 0,
+                 format, type, nullptr);
+    g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+    g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+  };
+  for (int k = 0; k < count; ++k) {
+    Gl::Target t;
+    make(&t.color, GL_RGBA8, GL_RGBA, GL_UNSIGNED_BYTE);
+    make(&t.seg, GL_R32I, GL_RED_INTEGER, GL_INT);
+    make(&t.depth, GL_DEPTH_COMPONENT32F, GL_DEPTH_COMPONENT, GL_FLOAT);
+    g.GenFramebuffers(1, &t.fbo);
+    gl_->targets.push_back(t);
+    g.BindFramebuffer(GL_FRAMEBUFFER, t.fbo);
+    g.FramebufferTexture(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, t.color, 0);
+    g.FramebufferTexture(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT1, t.seg, 0);
+    g.FramebufferTexture(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, t.depth, 0);
+    if (g.CheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE) {
+      throw std::runtime_error("the offscreen framebuffer (" + std::to_string(width_) + "x" +
+                               std::to_string(height_) + " x " + std::to_string(layers) +
+                               " layers) is incomplete");
+    }
+  }
+  g.BindTexture(GL_TEXTURE_2D_ARRAY, 0);
   g.BindFramebuffer(GL_FRAMEBUFFER, 0);
+  gl_->layers = layers;
   gl_->Check("framebuffer");
 }
 
@@ -412,9 +459,22 @@ void SceneRenderer::Render(const std::vector<int>& slots,
       }
     }
   }
-  ctx_->MakeCurrent();
+  const CurrentContext current(*ctx_);
   const GlApi& g = gl_->api;
   const int tiles = n * cams;
+  const size_t layer_bytes = static_cast<size_t>(height_) * width_ * 12;  // RGBA8 + R32I + D32F
+  static const bool batch_views = RasteriserThreads();
+  const int per_pass =
+      batch_views ? std::min<int>({tiles, kViewsPerPass,
+                                   static_cast<int>(std::max<size_t>(1, kMaxRoundBytes / layer_bytes))})
+                  : 1;
+  const int passes = (tiles + per_pass - 1) / per_pass;
+  const int per_round =
+      batch_views
+          ? std::clamp<int>(static_cast<int>(kMaxRoundBytes / (layer_bytes * per_pass)), 1, passes)
+          : 1;
+  // before the pattern texture is bound: making targets rebinds texture targets
+  EnsureTargets(per_round, per_pass);
   EnsureBodyTable(bodies_.size());
   g.UseProgram(gl_->program);
   g.ActiveTexture(GL_TEXTURE0);
@@ -423,10 +483,7 @@ void SceneRenderer::Render(const std::vector<int>& slots,
   g.ActiveTexture(GL_TEXTURE1);
   g.BindTexture(GL_TEXTURE_2D_ARRAY, gl_->patterns);
   g.Uniform1i(gl_->u_patterns, 1);
-  g.BindFramebuffer(GL_FRAMEBUFFER, gl_->fbo);
   const GLenum draw[2] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1};
-  g.DrawBuffers(out.seg ? 2 : 1, draw);
-
   const size_t image = static_cast<size_t>(height_) * width_;
   const SceneLook default_look;
   const GLfloat clear_color[4] = {0.55f, 0.56f, 0.58f, 1.0f};
@@ -436,72 +493,91 @@ void SceneRenderer::Render(const std::vector<int>& slots,
   g.PixelStorei(GL_PACK_ALIGNMENT, 1);
   pixels_.resize(image * 4);
   if (out.depth) depths_.resize(image);
-  // One tile per pass, always at the framebuffer's origin: an env's image is then the same bytes
-  // whatever else is in the batch (a tile offset would change the rasterizer's rounding).
-  for (int t = 0; t < tiles; ++t) {
-    const int env = t / cams;
-    const Camera camera = cameras_[t % cams];
-    const SceneLook& look = looks.empty() ? default_look : looks[env];
-    CameraView view;
-    if (camera == Camera::kAgentview) {
-      view = AgentviewCamera(*envs[env]);
-      view.pose = look.agentview_offset * view.pose;
-      view.fovy_deg = look.agentview_fovy_deg;
-    } else {
-      view = EyeInHandCamera(envs[env]->world());
-    }
-    const Matrix4f vp = ViewProjection(view, static_cast<double>(width_) / height_);
-    const Vector3f eye = view.pose.translation().cast<float>();
-    g.ClearBufferfv(GL_COLOR, 0, clear_color);
-    if (out.seg) g.ClearBufferiv(GL_COLOR, 1, clear_seg);
-    g.ClearBufferfv(GL_DEPTH, 0, &clear_depth);
-    g.UniformMatrix4fv(gl_->u_view_proj, 1, GL_FALSE, vp.data());
-    g.Uniform3fv(gl_->u_cam_pos, 1, eye.data());
-    g.Uniform3fv(gl_->u_ambient, 1, look.ambient.data());
-    g.Uniform3fv(gl_->u_light_dir, 1, look.light_dir.data());
-    g.Uniform3fv(gl_->u_light_color, 1, look.light_color.data());
-    g.Uniform3i(gl_->u_backdrop, static_cast<int>(look.table), static_cast<int>(look.wall),
-                static_cast<int>(look.floor));
-    g.Uniform3fv(gl_->u_table_color, 1, look.table_color.data());
-    g.Uniform3fv(gl_->u_wall_color, 1, look.wall_color.data());
-    g.Uniform3fv(gl_->u_floor_color, 1, look.floor_color.data());
-    g.Uniform1i(gl_->u_body_base, base[env]);
-    const Slot& slot = *slots_[slots[env]];
-    g.BindVertexArray(slot.vao);
-    g.DrawElements(GL_TRIANGLES, slot.indices, GL_UNSIGNED_INT, nullptr);
-    gl_->Check("draw");
-
-    // read back, flipping GL's bottom-up rows
-    g.ReadBuffer(GL_COLOR_ATTACHMENT0);
-    g.ReadPixels(0, 0, width_, height_, GL_RGBA, GL_UNSIGNED_BYTE, pixels_.data());
-    if (out.depth) g.ReadPixels(0, 0, width_, height_, GL_DEPTH_COMPONENT, GL_FLOAT, depths_.data());
-    const size_t tile = static_cast<size_t>(t) * image;
-    if (out.seg) {
-      g.ReadBuffer(GL_COLOR_ATTACHMENT1);
-      // rows land bottom-up in the output and are flipped in place below
-      g.ReadPixels(0, 0, width_, height_, GL_RED_INTEGER, GL_INT, out.seg + tile);
-      for (int y = 0; y < height_ / 2; ++y) {
-        std::swap_ranges(out.seg + tile + static_cast<size_t>(y) * width_,
-                         out.seg + tile + static_cast<size_t>(y + 1) * width_,
-                         out.seg + tile + static_cast<size_t>(height_ - 1 - y) * width_);
+  std::vector<CameraView> views(tiles);
+  // Every view at the origin of its own layer: an env's image is then the same bytes whatever
+  // else is in the batch (a tile offset would change the rasterizer's rounding).
+  for (int round = 0; round < passes; round += per_round) {
+    const int round_end = std::min(passes, round + per_round);
+    for (int pass = round; pass < round_end; ++pass) {
+      g.BindFramebuffer(GL_FRAMEBUFFER, gl_->targets[pass - round].fbo);
+      g.DrawBuffers(out.seg ? 2 : 1, draw);
+      g.ClearBufferfv(GL_COLOR, 0, clear_color);
+      if (out.seg) g.ClearBufferiv(GL_COLOR, 1, clear_seg);
+      g.ClearBufferfv(GL_DEPTH, 0, &clear_depth);
+      for (int t = pass * per_pass; t < std::min(tiles, (pass + 1) * per_pass); ++t) {
+        const int env = t / cams;
+        const Camera camera = cameras_[t % cams];
+        const SceneLook& look = looks.empty() ? default_look : looks[env];
+        CameraView& view = views[t];
+        if (camera == Camera::kAgentview) {
+          view = AgentviewCamera(*envs[env]);
+          view.pose = look.agentview_offset * view.pose;
+          view.fovy_deg = look.agentview_fovy_deg;
+        } else {
+          view = EyeInHandCamera(envs[env]->world());
+        }
+        const Matrix4f vp = ViewProjection(view, static_cast<double>(width_) / height_);
+        const Vector3f eye = view.pose.translation().cast<float>();
+        g.Uniform1i(gl_->u_layer, t % per_pass);
+        g.UniformMatrix4fv(gl_->u_view_proj, 1, GL_FALSE, vp.data());
+        g.Uniform3fv(gl_->u_cam_pos, 1, eye.data());
+        g.Uniform3fv(gl_->u_ambient, 1, look.ambient.data());
+        g.Uniform3fv(gl_->u_light_dir, 1, look.light_dir.data());
+        g.Uniform3fv(gl_->u_light_color, 1, look.light_color.data());
+        g.Uniform3i(gl_->u_backdrop, static_cast<int>(look.table), static_cast<int>(look.wall),
+                    static_cast<int>(look.floor));
+        g.Uniform3fv(gl_->u_table_color, 1, look.table_color.data());
+        g.Uniform3fv(gl_->u_wall_color, 1, look.wall_color.data());
+        g.Uniform3fv(gl_->u_floor_color, 1, look.floor_color.data());
+        g.Uniform1i(gl_->u_body_base, base[env]);
+        const Slot& slot = *slots_[slots[env]];
+        g.BindVertexArray(slot.vao);
+        g.DrawElements(GL_TRIANGLES, slot.indices, GL_UNSIGNED_INT, nullptr);
+        gl_->Check("draw");
       }
     }
-    gl_->Check("read-back");
-    for (int y = 0; y < height_; ++y) {
-      const size_t src = static_cast<size_t>(height_ - 1 - y) * width_;
-      const size_t dst = tile + static_cast<size_t>(y) * width_;
-      const uint8_t* p = pixels_.data() + 4 * src;
-      uint8_t* q = out.rgb + 3 * dst;
-      for (int x = 0; x < width_; ++x) {
-        q[3 * x] = p[4 * x];
-        q[3 * x + 1] = p[4 * x + 1];
-        q[3 * x + 2] = p[4 * x + 2];
-      }
+    // read back layer by layer, flipping GL's bottom-up rows
+    g.BindFramebuffer(GL_FRAMEBUFFER, gl_->read_fbo);
+    for (int t = round * per_pass; t < std::min(tiles, round_end * per_pass); ++t) {
+      const CameraView& view = views[t];
+      const Gl::Target& target = gl_->targets[t / per_pass - round];
+      const int layer = t % per_pass;
+      g.FramebufferTextureLayer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, target.color, 0, layer);
+      g.FramebufferTextureLayer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT1, target.seg, 0, layer);
+      g.FramebufferTextureLayer(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, target.depth, 0, layer);
+      g.ReadBuffer(GL_COLOR_ATTACHMENT0);
+      g.ReadPixels(0, 0, width_, height_, GL_RGBA, GL_UNSIGNED_BYTE, pixels_.data());
       if (out.depth) {
+        g.ReadPixels(0, 0, width_, height_, GL_DEPTH_COMPONENT, GL_FLOAT, depths_.data());
+      }
+      const size_t tile = static_cast<size_t>(t) * image;
+      if (out.seg) {
+        g.ReadBuffer(GL_COLOR_ATTACHMENT1);
+        // rows land bottom-up in the output and are flipped in place below
+        g.ReadPixels(0, 0, width_, height_, GL_RED_INTEGER, GL_INT, out.seg + tile);
+        for (int y = 0; y < height_ / 2; ++y) {
+          std::swap_ranges(out.seg + tile + static_cast<size_t>(y) * width_,
+                           out.seg + tile + static_cast<size_t>(y + 1) * width_,
+                           out.seg + tile + static_cast<size_t>(height_ - 1 - y) * width_);
+        }
+      }
+      gl_->Check("read-back");
+      for (int y = 0; y < height_; ++y) {
+        const size_t src = static_cast<size_t>(height_ - 1 - y) * width_;
+        const size_t dst = tile + static_cast<size_t>(y) * width_;
+        const uint8_t* p = pixels_.data() + 4 * src;
+        uint8_t* q = out.rgb + 3 * dst;
         for (int x = 0; x < width_; ++x) {
-          const double ndc = 2.0 * depths_[src + x] - 1.0;
-          out.depth[dst + x] =
-              static_cast<float>(2 * view.near * kFar / (kFar + view.near - ndc * (kFar - view.near)));
+          q[3 * x] = p[4 * x];
+          q[3 * x + 1] = p[4 * x + 1];
+          q[3 * x + 2] = p[4 * x + 2];
+        }
+        if (out.depth) {
+          for (int x = 0; x < width_; ++x) {
+            const double ndc = 2.0 * depths_[src + x] - 1.0;
+            out.depth[dst + x] = static_cast<float>(
+                2 * view.near * kFar / (kFar + view.near - ndc * (kFar - view.near)));
+          }
         }
       }
     }

@@ -1,6 +1,7 @@
 // Batched offscreen rendering of task scenes: one call draws every env's cameras (one indexed
-// draw per camera view, body poses from a matrix table the vertex shader reads, uploaded once per
-// call) and reads them into caller-owned arrays (num_envs, num_cams, H, W, ...), rows top-down.
+// draw per camera view, each into its own layer of a layered framebuffer; body poses from a matrix
+// table the vertex shader reads) and reads them into caller-owned arrays (num_envs, num_cams, H,
+// W, ...), rows top-down.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -75,7 +76,9 @@ class SceneRenderer {
 
  private:
   struct Slot;
-  void MakeFramebuffer();
+  // at least `count` layered render targets of at least `layers` layers each
+  void EnsureTargets(int count, int layers);
+  void DeleteTargets();
   void EnsureBodyTable(size_t floats);
 
   int height_, width_;

@@ -8,6 +8,7 @@
 namespace hiroc::render {
 
 inline constexpr const char* kVertexShader = R"(#version 330 core
+#extension GL_ARB_shader_viewport_layer_array : require
 layout(location = 0) in vec3 a_pos;
 layout(location = 1) in vec3 a_normal;
 layout(location = 2) in vec3 a_color;
@@ -15,6 +16,7 @@ layout(location = 3) in ivec3 a_ids;  // body slot, material (mesh.h), owner
 uniform samplerBuffer u_bodies;       // three rows of [R | t] per body
 uniform int u_body_base;
 uniform mat4 u_view_proj;
+uniform int u_layer;                  // the view's layer of the layered framebuffer
 uniform ivec3 u_backdrop;             // table, wall, floor pattern layers
 uniform vec3 u_table_color;
 uniform vec3 u_wall_color;
@@ -67,6 +69,7 @@ void main() {
   v_shine = shine;
   v_pattern = at * scale;
   gl_Position = u_view_proj * vec4(v_world, 1.0);
+  gl_Layer = u_layer;
 }
 )";
 
