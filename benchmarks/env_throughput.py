@@ -4,6 +4,7 @@
     python benchmarks/env_throughput.py --quick         # small counts, no reference, < 1 min
     python benchmarks/env_throughput.py --no-reference  # full run without LIBERO
     python benchmarks/env_throughput.py --json out.json # also write the results here
+    python benchmarks/env_throughput.py --repeats 5     # best of 5 alternating runs (default 3)
 
 Spatial suite, env i runs task i % 10, both cameras (agentview, eye_in_hand) at 128x128, random
 actions uniform in [-1, 1] (`--actions zero` for zeros), auto-resets included as they happen
@@ -25,7 +26,11 @@ OSMesa/llvmpipe) and its physics-only ControlEnv, one process, one thread, run b
 reference_env.py in the venv made by reference_venv.sh. Target: our per-core step+render steps/s
 (1 thread, at 1 env and at 32 envs) >= 10x LIBERO's steps/s with images.
 Timings are noisy on a small, shared machine: the table says how many cores other processes used
-during the run (from /proc/stat, less this run's own processes) and the load average.
+during the run (from /proc/stat, less this run's own processes) and the load average. A shared
+host also slows a whole run down without showing in /proc/stat, and drifts from minute to minute,
+so every thread count is measured `--repeats` times, the counts alternating (1, 2, 1, 2, ...), and
+each rate is the best of its runs: the least-disturbed estimate, and 1 and 2 threads meet the
+same drift.
 """
 
 from __future__ import annotations
@@ -235,6 +240,20 @@ def cpu_seconds() -> tuple[float, float]:
     return busy / os.sysconf("SC_CLK_TCK"), ours
 
 
+RATE_KEYS = ("physics", "render", "step_render")
+
+
+def best_of(runs: list[dict]) -> dict:
+    """One worker result whose rates are the best of the runs' (rows match by env count)."""
+    best = json.loads(json.dumps(runs[0]))
+    for row in best["rows"]:
+        same = [r for run in runs for r in run["rows"] if r["envs"] == row["envs"]]
+        for key in RATE_KEYS:
+            row[key] = max(r[key] for r in same)
+        row["runs"] = {key: [r[key] for r in same] for key in RATE_KEYS}
+    return best
+
+
 def fmt(value: float | None, digits: int = 0) -> str:
     return "-" if value is None else f"{value:,.{digits}f}"
 
@@ -246,6 +265,11 @@ def main() -> int:
     parser.add_argument("--no-reference", action="store_true", help="skip LIBERO")
     parser.add_argument("--actions", choices=["random", "zero"], default="random")
     parser.add_argument("--json", help="also write the results here")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        help="runs per thread count, alternating, the best kept (default 3; 1 with --quick)",
+    )
     parser.add_argument("--worker", choices=["rates", "memory"], help=argparse.SUPPRESS)
     parser.add_argument("--threads", type=int, default=2, help=argparse.SUPPRESS)
     parser.add_argument("--envs", type=int, nargs="+", default=list(ENVS), help=argparse.SUPPRESS)
@@ -263,26 +287,34 @@ def main() -> int:
 
     load_start = os.getloadavg()
     t_start, cpu_start = time.perf_counter(), cpu_seconds()
-    others: dict[str, float] = {}  # cores other processes used, per phase
+    others: dict[str, float] = {}  # cores other processes used, per phase (the most of its runs)
 
     def phase(name, fn, *fn_args):
         t0, c0 = time.perf_counter(), cpu_seconds()
         out = fn(*fn_args)
         c1 = cpu_seconds()
-        others[name] = max(0.0, (c1[0] - c0[0]) - (c1[1] - c0[1])) / (time.perf_counter() - t0)
+        used = max(0.0, (c1[0] - c0[0]) - (c1[1] - c0[1])) / (time.perf_counter() - t0)
+        others[name] = max(used, others.get(name, 0.0))
         return out
 
     common = ["--actions", args.actions] + (["--quick"] if args.quick else [])
     envs = [str(n) for n in ENVS]
-    rates = {
-        t: phase(
-            f"{t} thread",
-            run_worker,
-            ["--worker", "rates", "--threads", str(t), "--envs", *envs, *common],
-            t,
-        )
-        for t in THREADS
-    }
+    if args.repeats is None:
+        args.repeats = 1 if args.quick else 3
+    if args.repeats < 1:
+        parser.error("--repeats must be at least 1")
+    runs: dict[int, list[dict]] = {t: [] for t in THREADS}
+    for _ in range(args.repeats):
+        for t in THREADS:
+            runs[t].append(
+                phase(
+                    f"{t} thread",
+                    run_worker,
+                    ["--worker", "rates", "--threads", str(t), "--envs", *envs, *common],
+                    t,
+                )
+            )
+    rates = {t: best_of(r) for t, r in runs.items()}
     t_mem = max(THREADS)
     memory = phase(
         "memory", run_worker, ["--worker", "memory", "--threads", str(t_mem), *common], t_mem
@@ -392,7 +424,8 @@ def main() -> int:
     )
     print(
         f"GL: {backend}; rendering threads = LP_NUM_THREADS = the thread count (0 for 1), "
-        f"physics threads = hiroc.set_num_threads; each thread count in its own process"
+        f"physics threads = hiroc.set_num_threads; each thread count in its own process, "
+        f"best of {args.repeats} alternating runs"
     )
     busy = "noisy numbers" if others["all"] > 0.1 else "quiet"
     parts = ", ".join(f"{k} {v:.2f}" for k, v in others.items() if k != "all")
@@ -443,6 +476,7 @@ def main() -> int:
                 {
                     "machine": host,
                     "quick": args.quick,
+                    "repeats": args.repeats,
                     "actions": args.actions,
                     "gl_backend": backend,
                     "rates": [by[k] for k in sorted(by)],
