@@ -663,7 +663,12 @@ def build_parser() -> argparse.ArgumentParser:
         )
         q.add_argument("--run", required=True, metavar="RUN_DIR", help="a 'hiroc run' folder")
         q.add_argument("--suite", help="default: the run's suite (another one: zero-shot)")
-        q.add_argument("--trials", type=int, help="init states per task (default: the preset's)")
+        q.add_argument(
+            "--trials",
+            type=int,
+            help="init states per task (default: the preset's run.eval_trials: 50 in 'paper', "
+            "LIBERO's protocol; 10 in 'tiny', 20 in 'small', to stay quick)",
+        )
         q.add_argument(
             "--perturb",
             action="append",
