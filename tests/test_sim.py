@@ -432,6 +432,15 @@ def test_expert_python_loop_matches_the_cpp_episode_runner():
             assert r.subgoal_done_steps == sorted(r.subgoal_done_steps)
 
 
+@pytest.mark.parametrize("init_state", [5, 8, 20])
+def test_expert_gives_up_a_waypoint_the_stretched_arm_cannot_reach(init_state):
+    # spatial 6's far plate: the arm stops at its elbow limit short of the carry pose; the expert
+    # moves on once the hand stands still instead of waiting out the waypoint
+    world = World("spatial", 6)
+    result = run_expert_episode(world, ScriptedExpert(world), init_state=init_state)
+    assert result.success, result
+
+
 def test_expert_noise_is_seeded():
     world = World("object", 1)
     a = run_expert_episode(world, ScriptedExpert(world, 0.2, seed=1), init_state=0)

@@ -23,6 +23,9 @@ constexpr double kPreGrasp = 0.10;  // m above a grasp before descending
 constexpr double kCarryHeight = 0.22;
 // how far past a sideways region's near face an inserted object's origin goes at least
 constexpr double kMinInsert = 0.02;
+// a waypoint is given up once the hand has moved less than kStillMove (m) in kStillSteps steps
+constexpr double kStillMove = 0.002;
+constexpr int kStillSteps = 15;
 
 Matrix3d Frame(const Vector3d& x, const Vector3d& z) {
   Matrix3d r;
@@ -48,6 +51,7 @@ void ScriptedExpert::Reset() {
   queue_.clear();
   subgoal_ = -1;
   steps_ = 0;
+  still_steps_ = 0;
 }
 
 void ScriptedExpert::Add(const Vector3d& pos, const Matrix3d& rot, double gripper, double tol,
@@ -601,6 +605,7 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
     }
     ++subgoal_;
     steps_ = 0;
+    still_steps_ = 0;
     Plan(subgoal_);
   }
   const Waypoint& wp = queue_.front();
@@ -622,9 +627,17 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
   ++steps_;
   const bool reached = wp.until_grasped ? w.grasped_object() >= 0
                                         : dp.norm() < wp.tol && dr.angle() < 0.06;
-  if ((steps_ >= wp.min_steps && reached) || steps_ >= wp.max_steps) {
+  if ((w.EefPos() - still_at_).norm() > kStillMove) {
+    still_at_ = w.EefPos();
+    still_steps_ = 0;
+  } else {
+    ++still_steps_;
+  }
+  const bool stuck = !wp.until_grasped && still_steps_ >= kStillSteps;
+  if ((steps_ >= wp.min_steps && (reached || stuck)) || steps_ >= wp.max_steps) {
     queue_.pop_front();
     steps_ = 0;
+    still_steps_ = 0;
   }
   return true;
 }

@@ -75,6 +75,10 @@ class ScriptedExpert {
   std::deque<Waypoint> queue_;
   int subgoal_ = -1;
   int steps_ = 0;
+  // the hand's position when it last moved 2 mm, and the steps since: a waypoint the arm has
+  // stopped short of (stretched to a joint limit, or pressed against something) is given up
+  Eigen::Vector3d still_at_ = Eigen::Vector3d::Zero();
+  int still_steps_ = 0;
   double held_span_ = 0.06;  // the fingers' half span on the grasp PlanApproach chose
 };
 
