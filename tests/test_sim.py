@@ -441,6 +441,14 @@ def test_expert_gives_up_a_waypoint_the_stretched_arm_cannot_reach(init_state):
     assert result.success, result
 
 
+@pytest.mark.parametrize("init_state", [1, 23, 37])
+def test_expert_approaches_again_after_a_grasp_that_holds_nothing(init_state):
+    # long 1: the cream cheese boxed in by cartons; the first grasp lands on a neighbour
+    world = World("long", 1)
+    result = run_expert_episode(world, ScriptedExpert(world), init_state=init_state)
+    assert result.success, result
+
+
 def test_expert_noise_is_seeded():
     world = World("object", 1)
     a = run_expert_episode(world, ScriptedExpert(world, 0.2, seed=1), init_state=0)

@@ -26,6 +26,7 @@ constexpr double kMinInsert = 0.02;
 // a waypoint is given up once the hand has moved less than kStillMove (m) in kStillSteps steps
 constexpr double kStillMove = 0.002;
 constexpr int kStillSteps = 15;
+constexpr int kGraspRetries = 2;  // approaches again after a lift that holds nothing
 
 Matrix3d Frame(const Vector3d& x, const Vector3d& z) {
   Matrix3d r;
@@ -52,6 +53,7 @@ void ScriptedExpert::Reset() {
   subgoal_ = -1;
   steps_ = 0;
   still_steps_ = 0;
+  failed_grasps_.clear();
 }
 
 void ScriptedExpert::Add(const Vector3d& pos, const Matrix3d& rot, double gripper, double tol,
@@ -314,9 +316,12 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
           const Vector3d in = Inserted(*place, pose.translation() - p, p.z() - bottom, kMinInsert);
           clear = std::min(clear, GripperClearance(in, r, in - 0.15 * entry, object, closed));
         }
-        const double cost = Angle(r, now) * 0.3 + 1.5 * std::abs(tilt) +
-                            (p - w.EefPos()).head<2>().norm() + 50 * std::max(0.0, 0.015 - clear) +
-                            20 * (p - pose.translation()).dot(entry);
+        double cost = Angle(r, now) * 0.3 + 1.5 * std::abs(tilt) +
+                      (p - w.EefPos()).head<2>().norm() + 50 * std::max(0.0, 0.015 - clear) +
+                      20 * (p - pose.translation()).dot(entry);
+        for (const auto& [fp, fr] : failed_grasps_) {
+          if ((fp - p).norm() < 0.02 && Angle(fr, r) < 0.3) cost += 10;
+        }
         if (cost >= best) continue;
         const bool ok = Reachable(p, r) && Reachable(pre, r);
         const double total = cost + (ok ? 0 : 100);
@@ -325,6 +330,7 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
           point = p;
           rot = r;
           held_span_ = closed;
+          last_grasp_ = {p, r};
         }
       }
     }
@@ -602,6 +608,14 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
       action[6] = -1;
       *subgoal = num;
       return false;
+    }
+    // a lift that holds nothing: approach again, with another grasp
+    if (subgoal_ >= 1 && env_->spec().subgoals[subgoal_].kind == SubgoalKind::kLift &&
+        env_->spec().subgoals[subgoal_ - 1].kind == SubgoalKind::kApproach &&
+        w.grasped_object() != w.FindObject(env_->spec().subgoals[subgoal_].object) &&
+        static_cast<int>(failed_grasps_.size()) < kGraspRetries) {
+      failed_grasps_.push_back(last_grasp_);
+      subgoal_ -= 2;
     }
     ++subgoal_;
     steps_ = 0;

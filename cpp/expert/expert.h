@@ -80,6 +80,9 @@ class ScriptedExpert {
   Eigen::Vector3d still_at_ = Eigen::Vector3d::Zero();
   int still_steps_ = 0;
   double held_span_ = 0.06;  // the fingers' half span on the grasp PlanApproach chose
+  // grasps that closed on nothing this episode (grip point, hand frame): the retry avoids them
+  std::vector<std::pair<Eigen::Vector3d, Eigen::Matrix3d>> failed_grasps_;
+  std::pair<Eigen::Vector3d, Eigen::Matrix3d> last_grasp_;
 };
 
 }  // namespace hiroc::expert
