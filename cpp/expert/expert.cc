@@ -134,9 +134,8 @@ double ObbGap(const Obb& a, const Obb& b) {
 // The fingers' half span along x is the caller's: 0.06 open, less when closed on something.
 constexpr struct {
   double cz, hx, hy, hz;
-} kGripperBoxes[] = {{-0.0175, 0.0, 0.012, 0.0215},
-                     {-0.067, 0.105, 0.035, 0.028},
-                     {-0.16, 0.05, 0.05, 0.065}};
+} kGripperBoxes[] = {
+    {-0.0175, 0.0, 0.012, 0.0215}, {-0.067, 0.105, 0.035, 0.028}, {-0.16, 0.05, 0.05, 0.065}};
 
 }  // namespace
 
@@ -154,7 +153,8 @@ double ScriptedExpert::GripperClearance(const Vector3d& grip, const Matrix3d& ro
       const Isometry3d pose = w.PartPose(o, static_cast<int>(part));
       for (const sim::Shape& s : inst.model->parts[part].shapes) {
         Obb box{pose * s.pos, pose.linear() * s.rot.toRotationMatrix(), s.size};
-        if (s.type == sim::ShapeType::kCapsule) box.h = {s.size.x(), s.size.x(), s.size.x() + s.size.y()};
+        if (s.type == sim::ShapeType::kCapsule)
+          box.h = {s.size.x(), s.size.x(), s.size.x() + s.size.y()};
         if (s.type == sim::ShapeType::kSphere) box.h = Vector3d::Constant(s.size.x());
         shapes.push_back(box);
       }
@@ -164,10 +164,12 @@ double ScriptedExpert::GripperClearance(const Vector3d& grip, const Matrix3d& ro
   for (int k = 0; k <= 4; ++k) {
     const Vector3d at = from + (grip - from) * (k / 4.0);
     for (const auto& g : kGripperBoxes) {
-      const Obb box{at + rot * Vector3d(0, 0, g.cz), rot, {g.hx > 0 ? g.hx : finger_span, g.hy, g.hz}};
+      const Obb box{
+          at + rot * Vector3d(0, 0, g.cz), rot, {g.hx > 0 ? g.hx : finger_span, g.hy, g.hz}};
       for (const Obb& s : shapes) clear = std::min(clear, ObbGap(box, s));
       // and the table (or floor) under everything
-      const double lowest = box.c.z() - (box.r.transpose() * Vector3d::UnitZ()).cwiseAbs().dot(box.h);
+      const double lowest =
+          box.c.z() - (box.r.transpose() * Vector3d::UnitZ()).cwiseAbs().dot(box.h);
       clear = std::min(clear, lowest - env_->table_z() + 0.005);
     }
   }
@@ -186,7 +188,7 @@ Vector3d ScriptedExpert::Entry(const std::string& target) const {
 }
 
 Vector3d ScriptedExpert::Inserted(const tasks::Subgoal& place, const Vector3d& offset, double lift,
-                                   double depth) const {
+                                  double depth) const {
   Vector3d center;
   double surface;
   TargetSurface(place, &center, &surface);
@@ -236,8 +238,8 @@ void ScriptedExpert::TargetSurface(const tasks::Subgoal& g, Vector3d* center,
     }
     *center += pose.linear() * dir * spacing * (index - 0.5 * (count - 1));
   }
-  *surface = in ? pose.translation().z() - site.half.z() + 0.005
-                : pose.translation().z() + site.half.z();
+  *surface =
+      in ? pose.translation().z() - site.half.z() + 0.005 : pose.translation().z() + site.half.z();
 }
 
 // ---- subgoal primitives ----
@@ -301,7 +303,8 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
       // gripper's y (along the jaw) or about the closing axis (across it; the pads still face
       // each other horizontally)
       for (int lean = 0; lean < 9; ++lean) {
-        const double tilt = lean == 0 ? 0.0 : ((lean - 1) % 4 < 2 ? 0.4 : 0.8) * (lean % 2 ? 1 : -1);
+        const double tilt =
+            lean == 0 ? 0.0 : ((lean - 1) % 4 < 2 ? 0.4 : 0.8) * (lean % 2 ? 1 : -1);
         const Vector3d about = lean <= 4 ? Vector3d::UnitY() : Vector3d::UnitX();
         const Matrix3d r = level * AngleAxisd(tilt, about).toRotationMatrix();
         const Vector3d pre = p - kPreGrasp * r.col(2);
@@ -309,8 +312,8 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
         const double closed = 0.5 * gr.width / std::cos(t) + 0.011;
         if (place_on && entry.squaredNorm() == 0) {  // and where it will set the object down
           const Vector3d down = place_grip(p);
-          clear = std::min(clear, GripperClearance(down, r, down + Vector3d(0, 0, 0.1), object,
-                                                   closed));
+          clear = std::min(clear,
+                           GripperClearance(down, r, down + Vector3d(0, 0, 0.1), object, closed));
         }
         if (entry.squaredNorm() > 0) {  // the hand stays outside the opening it pushes into
           const Vector3d in = Inserted(*place, pose.translation() - p, p.z() - bottom, kMinInsert);
@@ -373,7 +376,8 @@ void ScriptedExpert::PlanMoveTo(const tasks::Subgoal& g) {
   int owner = w.FindObject(g.target);
   if (owner < 0) owner = env_->Site(g.target).object;
   double top = surface;
-  if (owner >= 0) top = std::max(top, w.ObjectPose(owner).translation().z() + w.object(owner).model->top_z);
+  if (owner >= 0)
+    top = std::max(top, w.ObjectPose(owner).translation().z() + w.object(owner).model->top_z);
   const Isometry3d pose = w.ObjectPose(object);
   const double hang = w.EefPos().z() - (pose.translation().z() + w.object(object).model->bottom_z);
   const double z = std::max({w.EefPos().z(), env_->table_z() + kCarryHeight, top + 0.04 + hang});
@@ -383,8 +387,8 @@ void ScriptedExpert::PlanMoveTo(const tasks::Subgoal& g) {
   if (entry.squaredNorm() > 0) {
     // line up in front of the opening with the object's underside just above the floor
     const Vector3d front = center - 0.2 * entry - offset;
-    const double low = surface + 0.012 - (pose.translation().z() + w.object(object).model->bottom_z) +
-                       w.EefPos().z();
+    const double low = surface + 0.012 -
+                       (pose.translation().z() + w.object(object).model->bottom_z) + w.EefPos().z();
     Add(Vector3d(front.x(), front.y(), z), w.EefRot(), 1, 0.015, 80);
     Add(Vector3d(front.x(), front.y(), low), w.EefRot(), 1, 0.008, 60);
     queue_.back().speed = 0.6;
@@ -639,8 +643,8 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
   action[6] = wp.gripper;
   *subgoal = subgoal_;
   ++steps_;
-  const bool reached = wp.until_grasped ? w.grasped_object() >= 0
-                                        : dp.norm() < wp.tol && dr.angle() < 0.06;
+  const bool reached =
+      wp.until_grasped ? w.grasped_object() >= 0 : dp.norm() < wp.tol && dr.angle() < 0.06;
   if ((w.EefPos() - still_at_).norm() > kStillMove) {
     still_at_ = w.EefPos();
     still_steps_ = 0;

@@ -33,9 +33,9 @@ class ScriptedExpert {
   struct Waypoint {
     Eigen::Vector3d pos;
     Eigen::Matrix3d rot;
-    double gripper = -1;   // -1 open, +1 close
-    double tol = 0.008;    // m
-    double speed = 1.0;    // action magnitude cap
+    double gripper = -1;  // -1 open, +1 close
+    double tol = 0.008;   // m
+    double speed = 1.0;   // action magnitude cap
     int min_steps = 0;
     int max_steps = 60;
     bool until_grasped = false;  // done as soon as the grasp assist holds something

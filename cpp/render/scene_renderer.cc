@@ -168,12 +168,13 @@ struct SceneRenderer::Gl {
     GLuint fbo = 0, color = 0, seg = 0, depth = 0;
   };
   std::vector<Target> targets;
-  int layers = 0;        // of every target
-  GLuint read_fbo = 0;   // one layer of a target at a time, for read-back
+  int layers = 0;       // of every target
+  GLuint read_fbo = 0;  // one layer of a target at a time, for read-back
   GLuint body_buffer = 0, body_texture = 0, patterns = 0;
   size_t body_capacity = 0;  // floats
-  GLint u_patterns = -1, u_bodies = -1, u_body_base = -1, u_view_proj = -1, u_layer = -1, u_cam_pos = -1, u_ambient = -1,
-        u_light_dir = -1, u_light_color = -1, u_backdrop = -1, u_table_color = -1, u_wall_color = -1, u_floor_color = -1;
+  GLint u_patterns = -1, u_bodies = -1, u_body_base = -1, u_view_proj = -1, u_layer = -1,
+        u_cam_pos = -1, u_ambient = -1, u_light_dir = -1, u_light_color = -1, u_backdrop = -1,
+        u_table_color = -1, u_wall_color = -1, u_floor_color = -1;
 
   void Check(const char* what) const {
     const GLenum e = api.GetError();
@@ -446,14 +447,15 @@ void SceneRenderer::Render(const std::vector<int>& slots,
   bodies_.clear();
   for (int i = 0; i < n; ++i) {
     const int slot = slots[i];
-    const Slot* s = slot >= 0 && slot < static_cast<int>(slots_.size()) ? slots_[slot].get()
-                                                                          : nullptr;
+    const Slot* s =
+        slot >= 0 && slot < static_cast<int>(slots_.size()) ? slots_[slot].get() : nullptr;
     if (!s || s->bodies != envs[i]->world().num_bodies()) {
       throw std::invalid_argument("scene " + std::to_string(i) + " was not set for this env");
     }
     base[i] = static_cast<int>(bodies_.size() / 12);
     for (int b = 0; b <= s->bodies; ++b) {
-      const Isometry3d t = b == 0 ? Isometry3d::Identity() : envs[i]->world().DynamicBodyPose(b - 1);
+      const Isometry3d t =
+          b == 0 ? Isometry3d::Identity() : envs[i]->world().DynamicBodyPose(b - 1);
       for (int r = 0; r < 3; ++r) {
         for (int c = 0; c < 4; ++c) bodies_.push_back(static_cast<float>(t.matrix()(r, c)));
       }
@@ -465,9 +467,10 @@ void SceneRenderer::Render(const std::vector<int>& slots,
   const size_t layer_bytes = static_cast<size_t>(height_) * width_ * 12;  // RGBA8 + R32I + D32F
   static const bool batch_views = RasteriserThreads();
   const int per_pass =
-      batch_views ? std::min<int>({tiles, kViewsPerPass,
-                                   static_cast<int>(std::max<size_t>(1, kMaxRoundBytes / layer_bytes))})
-                  : 1;
+      batch_views
+          ? std::min<int>({tiles, kViewsPerPass,
+                           static_cast<int>(std::max<size_t>(1, kMaxRoundBytes / layer_bytes))})
+          : 1;
   const int passes = (tiles + per_pass - 1) / per_pass;
   const int per_round =
       batch_views
@@ -575,8 +578,8 @@ void SceneRenderer::Render(const std::vector<int>& slots,
         if (out.depth) {
           for (int x = 0; x < width_; ++x) {
             const double ndc = 2.0 * depths_[src + x] - 1.0;
-            out.depth[dst + x] = static_cast<float>(
-                2 * view.near * kFar / (kFar + view.near - ndc * (kFar - view.near)));
+            out.depth[dst + x] = static_cast<float>(2 * view.near * kFar /
+                                                    (kFar + view.near - ndc * (kFar - view.near)));
           }
         }
       }
