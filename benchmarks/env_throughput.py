@@ -36,6 +36,7 @@ same drift.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import resource
@@ -245,7 +246,7 @@ RATE_KEYS = ("physics", "render", "step_render")
 
 def best_of(runs: list[dict]) -> dict:
     """One worker result whose rates are the best of the runs' (rows match by env count)."""
-    best = json.loads(json.dumps(runs[0]))
+    best = copy.deepcopy(runs[0])
     for row in best["rows"]:
         same = [r for run in runs for r in run["rows"] if r["envs"] == row["envs"]]
         for key in RATE_KEYS:

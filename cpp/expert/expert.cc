@@ -23,8 +23,15 @@ constexpr double kPreGrasp = 0.10;  // m above a grasp before descending
 constexpr double kCarryHeight = 0.22;
 // how far past a sideways region's near face an inserted object's origin goes at least
 constexpr double kMinInsert = 0.02;
-// a waypoint is given up once the hand has moved less than kStillMove (m) in kStillSteps steps
+// ... and how it searches for the deepest: from kBackMargin short of the back face, in steps of
+// kInsertStep, until the hand clears the opening by kHandClearance
+constexpr double kBackMargin = 0.02;
+constexpr double kInsertStep = 0.005;
+constexpr double kHandClearance = 0.004;
+// a waypoint is given up once the hand has moved less than kStillMove (m) and turned less than
+// kStillTurn (rad) in kStillSteps steps; the turn counts so a knob twist in place is not "still"
 constexpr double kStillMove = 0.002;
+constexpr double kStillTurn = 0.02;
 constexpr int kStillSteps = 15;
 constexpr int kGraspRetries = 2;  // approaches again after a lift that holds nothing
 
@@ -413,9 +420,9 @@ void ScriptedExpert::PlanPlace(const tasks::Subgoal& g) {
     const double lift = w.EefPos().z() - bottom;
     const double half = env_->Site(g.target).half.y();
     Vector3d in = Inserted(g, offset, lift, kMinInsert);
-    for (double depth = half - 0.02; depth > kMinInsert; depth -= 0.005) {
+    for (double depth = half - kBackMargin; depth > kMinInsert; depth -= kInsertStep) {
       const Vector3d p = Inserted(g, offset, lift, depth);
-      if (GripperClearance(p, w.EefRot(), p - 0.15 * entry, object, held_span_) > 0.004) {
+      if (GripperClearance(p, w.EefRot(), p - 0.15 * entry, object, held_span_) > kHandClearance) {
         in = p;
         break;
       }
@@ -645,8 +652,9 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
   ++steps_;
   const bool reached =
       wp.until_grasped ? w.grasped_object() >= 0 : dp.norm() < wp.tol && dr.angle() < 0.06;
-  if ((w.EefPos() - still_at_).norm() > kStillMove) {
+  if ((w.EefPos() - still_at_).norm() > kStillMove || Angle(w.EefRot(), still_rot_) > kStillTurn) {
     still_at_ = w.EefPos();
+    still_rot_ = w.EefRot();
     still_steps_ = 0;
   } else {
     ++still_steps_;
