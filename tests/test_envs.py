@@ -383,6 +383,23 @@ def test_inactive_envs_neither_step_nor_render():
         pool.step(a[0], active=[True])
 
 
+def test_steps_without_rendering_keep_the_physics():
+    pool = EnvPool("spatial", [0, 1], camera_size=32)
+    ref = EnvPool("spatial", [0, 1], camera_size=32)
+    pool.reset(init_state=[2, 4])
+    ref.reset(init_state=[2, 4])
+    a = random_actions(4, 2, seed=5)
+    for k in range(3):
+        obs, *_ = pool.step(a[k], render=False)
+        ref.step(a[k])
+        assert set(obs) == {"state"}
+    obs, *_ = pool.step(a[3])
+    ref_obs, *_ = ref.step(a[3])
+    assert np.array_equal(pool.get_state(1), ref.get_state(1))
+    for key in ref_obs:
+        assert np.array_equal(obs[key], ref_obs[key]), key
+
+
 def test_set_tasks_retasks_envs_in_place():
     pool = EnvPool("goal", [0, 1], camera_size=32, perturbations="language:2")
     pool.set_tasks([3, 1])

@@ -92,6 +92,18 @@ def test_rollout_records_the_paper_quantities(runs):
     assert not np.array_equal(other.bins, r.bins)
 
 
+def test_rendering_only_the_looked_at_steps_changes_nothing(runs):
+    # a video renders every step; a plain rollout only the steps a policy call looks at
+    worker = RolloutWorker(
+        "spatial", load_executor(runs / "instruction"), None, _cfg(variant="no-planner")
+    )
+    plain = worker.collect([0, 1], [3, 5], seed=4)
+    video = worker.collect([0, 1], [3, 5], seed=4, video=True)
+    for key in ("bins", "steps", "agentview", "eye_in_hand", "proprio", "call_mask"):
+        assert np.array_equal(getattr(plain, key), getattr(video, key)), key
+    assert video.frames.shape[1] == worker.step_limit() + 1
+
+
 def test_a_short_batch_and_greedy_evaluation(runs):
     ex = load_executor(runs / "instruction")
     worker = RolloutWorker("spatial", ex, None, _cfg(variant="no-planner"))

@@ -164,7 +164,6 @@ class Run:
             self._plan_samples(),
             cfg,
             run_dir=self.out / "planner",
-            checkpoint_every=100,
             progress=lambda step, loss: progress("planner", step + 1, cfg.steps),
         )
         return f"loss {losses[0]:.3f} -> {losses[-1]:.3f}" if losses else "trained"
@@ -202,7 +201,6 @@ class Run:
             action_tok,
             cfg,
             run_dir=self.out / "executor",
-            checkpoint_every=100,
             progress=lambda step, loss: progress("executor", step + 1, cfg.steps),
         )
         return (

@@ -210,11 +210,13 @@ class EnvPool:
         return self._observation(buffers), self._info(buffers)
 
     def step(
-        self, actions: Any, active: Any = None
+        self, actions: Any, active: Any = None, render: bool = True
     ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """actions: (num_envs, 7) floats in [-1, 1] (clipped by the controller). `active`
         (num_envs,) bool, optional: only those envs step and render (a rollout whose episodes
-        end at different times); the others keep their state and get zero images."""
+        end at different times); the others keep their state and get zero images.
+        `render=False` skips the cameras: the observation has only "state" (a policy that acts
+        in chunks looks at one step in eight)."""
         if self._needs_reset:
             raise RuntimeError("call reset() before the first step")
         a = np.asarray(actions)
@@ -227,7 +229,7 @@ class EnvPool:
             mask = np.ascontiguousarray(active, dtype=np.uint8)
             if mask.shape != (self.num_envs,):
                 raise ValueError(f"active must have shape ({self.num_envs},), got {mask.shape}")
-        buffers = self._buffers(step=True, zero_images=mask is not None)
+        buffers = self._buffers(step=True, zero_images=mask is not None, images=render)
         self._pool.step(np.ascontiguousarray(a, dtype=np.float64), buffers, mask)
         obs = self._observation(buffers)
         info = self._info(buffers)
@@ -273,8 +275,10 @@ class EnvPool:
             raise ValueError(f"{name} must be < 2**62, got {value}")
         return values
 
-    def _buffers(self, step: bool = False, zero_images: bool = False) -> dict[str, np.ndarray]:
-        n, c, h, w = self.num_envs, len(self.cameras), self.height, self.width
+    def _buffers(
+        self, step: bool = False, zero_images: bool = False, images: bool = True
+    ) -> dict[str, np.ndarray]:
+        n, c, h, w = self.num_envs, len(self.cameras) if images else 0, self.height, self.width
         b = dict(
             proprio=np.zeros((n, 8), np.float32),
             reward=np.zeros(n, np.float32),
@@ -307,7 +311,7 @@ class EnvPool:
 
     def _observation(self, b: dict[str, np.ndarray], prefix: str = "") -> dict[str, np.ndarray]:
         obs: dict[str, np.ndarray] = {}
-        for k, cam in enumerate(self.cameras):
+        for k, cam in enumerate(self.cameras if prefix + "rgb" in b else ()):
             obs[f"{cam}_image"] = b[prefix + "rgb"][:, k]
             if self.depth:
                 obs[f"{cam}_depth"] = b[prefix + "depth"][:, k]

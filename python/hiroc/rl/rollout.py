@@ -148,10 +148,15 @@ class RolloutWorker:
         captions: list[list[str]] = [[] for _ in range(n)]
         current = list(instructions)
 
-        def step(actions: np.ndarray) -> None:
+        def step(actions: np.ndarray, looked_at: bool) -> None:
+            """One env step; the cameras render only where the next policy or planner call (or
+            the video) looks: the other steps of a chunk keep the last images."""
             nonlocal obs, t_env
             t0 = time.perf_counter()
-            obs, _, term, trunc, info = self.pool.step(actions, active=alive)
+            new, _, term, trunc, info = self.pool.step(
+                actions, active=alive, render=looked_at or video
+            )
+            obs = {**obs, **new}
             t_env += time.perf_counter() - t0
             live = alive[:n].copy()
             if video:
@@ -170,9 +175,9 @@ class RolloutWorker:
                 c.append("")
         noop = np.tile(NOOP, (self.num_envs, 1))
         acting = False
-        for _ in range(cfg.num_noop):
+        for k in range(cfg.num_noop):
             if alive.any():
-                step(noop)
+                step(noop, looked_at=k == cfg.num_noop - 1)
         acting = True
 
         h = ex.image_size
@@ -242,7 +247,7 @@ class RolloutWorker:
                 if not alive.any():
                     break
                 actions[idx] = out["actions"][:, k]
-                step(actions)
+                step(actions, looked_at=k == CHUNK - 1)
             progress[idx, c] = done_count[idx] + success[idx] - before
 
         n_sub = np.array([len(s.subgoals) for s in specs], np.float64)

@@ -18,7 +18,7 @@ from hiroc.data.executor_data import ExecutorDataset
 from hiroc.models.executor import ExecutorConfig, ExecutorModel, encode_training_batch
 from hiroc.models.text import TextTokenizer
 from hiroc.tokenizer import ActionTokenizer
-from hiroc.train.loop import SftConfig, fit
+from hiroc.train.loop import CHECKPOINT_EVERY, SftConfig, fit
 from hiroc.train.trained import TrainedExecutor, executor_fields
 
 
@@ -33,7 +33,7 @@ def train_executor(
     cfg: ExecutorSftConfig | None = None,
     tokenizer: TextTokenizer | None = None,
     run_dir: str | os.PathLike | None = None,
-    checkpoint_every: int = 0,
+    checkpoint_every: int = CHECKPOINT_EVERY,
     progress: Callable[[int, float], None] | None = None,
     device: str = "cpu",
 ) -> tuple[ExecutorModel, TextTokenizer, list[float]]:

@@ -99,6 +99,8 @@ def rank_and_world() -> tuple[int, int]:
 
 
 LOG_EVERY = 10  # steps between metrics.jsonl / TensorBoard rows
+# steps between checkpoints (and at the end): a killed run loses at most this many
+CHECKPOINT_EVERY = 100
 
 
 def fit(
@@ -106,7 +108,7 @@ def fit(
     make_batch: Callable[[np.random.Generator], dict],
     cfg: SftConfig,
     run_dir: str | os.PathLike | None = None,
-    checkpoint_every: int = 0,
+    checkpoint_every: int = CHECKPOINT_EVERY,
     extra: dict | None = None,
     progress: Callable[[int, float], None] | None = None,
     device: str = "cpu",

@@ -17,7 +17,7 @@ import torch
 from hiroc.data.planner_data import PlanSample
 from hiroc.models.planner import PlannerConfig, PlannerModel, encode_batch
 from hiroc.models.text import TextTokenizer
-from hiroc.train.loop import SftConfig, fit
+from hiroc.train.loop import CHECKPOINT_EVERY, SftConfig, fit
 
 
 @dataclass
@@ -30,7 +30,7 @@ def train_planner(
     cfg: PlannerSftConfig | None = None,
     tokenizer: TextTokenizer | None = None,
     run_dir: str | os.PathLike | None = None,
-    checkpoint_every: int = 0,
+    checkpoint_every: int = CHECKPOINT_EVERY,
     progress: Callable[[int, float], None] | None = None,
     device: str = "cpu",
 ) -> tuple[PlannerModel, TextTokenizer, list[float]]:
