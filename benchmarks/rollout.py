@@ -7,7 +7,8 @@ where the time goes (env physics + rendering, planner, executor, the rest).
 
 The models have random weights (speed does not depend on them), sized by the preset. The
 reference, measured in the same run, is the bare env pool stepping the same envs with random
-actions; its steps/s over the rollout's is the price of the models in the loop. Target: the env
+actions and rendering where a rollout does (one step in eight); its steps/s over the rollout's
+is the price of the models in the loop. Target: the env
 and renderer take at most a third of rollout time.
 """
 
@@ -20,6 +21,7 @@ import numpy as np
 import torch
 from machine import describe
 
+from hiroc.data.planner_data import CHUNK
 from hiroc.envs.pool import EnvPool
 from hiroc.models.executor import ExecutorModel
 from hiroc.models.planner import PlannerModel
@@ -48,13 +50,14 @@ def build(preset: str, size: int) -> tuple[TrainedExecutor, TrainedPlanner]:
 
 
 def bare_pool(suite: str, n: int, size: int, steps: int) -> float:
-    """Steps/s of the same pool stepping random actions (physics + both cameras)."""
+    """Steps/s of the same pool stepping random actions, both cameras rendered on the last step
+    of every 8-action chunk as in a rollout."""
     pool = EnvPool(suite, [0] * n, camera_size=size)
     pool.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, n, 7))
     t0 = time.perf_counter()
-    for a in actions:
-        pool.step(a)
+    for k, a in enumerate(actions):
+        pool.step(a, render=k % CHUNK == CHUNK - 1)
     return steps * n / (time.perf_counter() - t0)
 
 
@@ -79,7 +82,7 @@ def main() -> int:
     r = worker.collect([0] * args.num_envs, [k % 50 for k in range(args.num_envs)], seed=1)
     total = time.perf_counter() - t0
     rate = r.env_steps / total
-    ref = bare_pool(args.suite, args.num_envs, args.size, max(10, args.max_steps // 4))
+    ref = bare_pool(args.suite, args.num_envs, args.size, max(2 * CHUNK, args.max_steps // 4))
 
     print(f"machine: {describe(f'torch {torch.__version__}')}")
     print(
