@@ -8,7 +8,8 @@ RUN/ablations/<variant>/, and writes docs/results/<name>.md and <name>.png.
     python experiments/ablations.py --run runs/spatial --name coldstart_spatial \\
         --variants hiroc no-align
 
-Each variant uses the run's preset (`rl` section) with --epochs and --eval-every overriding it.
+Each variant uses the run's preset (`rl` section) with --epochs and --eval-every overriding it;
+--epochs 0 evaluates only each variant's starting checkpoint (the SFT executors, no RL).
 """
 
 from __future__ import annotations
@@ -63,14 +64,14 @@ def run_variant(run, variant: str, epochs: int, eval_every: int) -> list[dict]:
     from hiroc.rl.trainer import train_rl
     from hiroc.train.trained import load_executor, load_planner
 
-    cfg = dataclasses.replace(run.rl, variant=variant, epochs=epochs, eval_every=eval_every)
+    cfg = dataclasses.replace(run.rl, variant=variant, epochs=max(1, epochs), eval_every=eval_every)
     folder = run.out / (
         "executor_flat" if cfg.executor_conditioning == "instruction" else "executor"
     )
     if not (folder / "checkpoint").exists():
         flat_executor(run)
     planner = load_planner(run.out / "planner") if cfg.uses_planner else None
-    first = start_eval(run, cfg, folder, planner) if eval_every else None
+    first = start_eval(run, cfg, folder, planner) if eval_every or epochs == 0 else None
     t0 = time.perf_counter()
 
     def progress(epoch: int, row: dict) -> None:
@@ -78,6 +79,8 @@ def run_variant(run, variant: str, epochs: int, eval_every: int) -> list[dict]:
             f"  {variant} epoch {epoch}: rollout success {row['rollout/success']:.3f}", flush=True
         )
 
+    if epochs == 0:  # the starting point alone
+        return [first]
     out = run.out / "ablations" / variant
     history = train_rl(run.suite, load_executor(folder), planner, cfg, out, progress=progress)
     print(f"{variant}: {time.perf_counter() - t0:.0f} s")
@@ -120,7 +123,7 @@ def main() -> int:
     p.add_argument(
         "--variants", nargs="+", default=["hiroc", "no-planner", "no-local", "no-global"]
     )
-    p.add_argument("--epochs", type=int, default=8)
+    p.add_argument("--epochs", type=int, default=8, help="RL epochs (0: SFT start points only)")
     p.add_argument("--eval-every", type=int, default=4)
     args = p.parse_args()
     from hiroc.pipeline import Run
@@ -138,13 +141,16 @@ def main() -> int:
             "| eval success (SFT -> last) | env steps |", "|---|---|---|---|---|---|"]  # fmt: skip
     for v, hist in curves.items():
         evals = [f"{100 * h['eval/success']:.1f}%" for h in hist if "eval/success" in h]
-        epochs = [h for h in hist if "rollout/success" in h]
+        epochs = [h for h in hist if "rollout/success" in h] or [{}]
         first, last = epochs[0], epochs[-1]
+
+        def pct(row: dict, key: str) -> str:
+            return f"{100 * row[key]:.1f}%" if key in row else "-"
+
         rows.append(
-            f"| {v} | {100 * first['rollout/success']:.1f}% "
-            f"| {100 * last['rollout/success']:.1f}% "
-            f"| {100 * last['rollout/subgoal_completion']:.1f}% "
-            f"| {' -> '.join(evals) if evals else '-'} | {last['env_steps']} |"
+            f"| {v} | {pct(first, 'rollout/success')} | {pct(last, 'rollout/success')} "
+            f"| {pct(last, 'rollout/subgoal_completion')} "
+            f"| {' -> '.join(evals) if evals else '-'} | {last.get('env_steps', 0)} |"
         )
     (results / f"{args.name}.json").write_text(json.dumps(curves, indent=1))
     (results / f"{args.name}.md").write_text(

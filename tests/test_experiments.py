@@ -38,6 +38,14 @@ def test_ablations_compare_variants_from_one_run(tmp_path, micro_preset):
     assert (run / "executor_flat" / "checkpoint").is_dir()  # no-planner's flat executor
     assert (tmp_path / "res" / "micro.png").stat().st_size > 0
     assert "![curves](micro.png)" in (tmp_path / "res" / "micro.md").read_text()
+    # --epochs 0: the SFT starting points alone (cached from the run above), no RL
+    out = run_script(
+        "ablations.py", "--run", str(run), "--name", "start", "--results", str(tmp_path / "res"),
+        "--variants", "no-align", "--epochs", "0",
+    )  # fmt: skip
+    assert "| no-align | - | - | - |" in out
+    (start,) = json.loads((tmp_path / "res" / "start.json").read_text())["no-align"]
+    assert start["env_steps"] == 0 and "eval/success" in start
 
 
 @pytest.mark.slow
