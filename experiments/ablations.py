@@ -68,8 +68,8 @@ def run_variant(run, variant: str, epochs: int, eval_every: int) -> list[dict]:
     folder = run.out / (
         "executor_flat" if cfg.executor_conditioning == "instruction" else "executor"
     )
-    if not (folder / "checkpoint").exists():
-        flat_executor(run)
+    if folder.name == "executor_flat":
+        flat_executor(run)  # resumes a killed SFT; returns at once when it has finished
     planner = load_planner(run.out / "planner") if cfg.uses_planner else None
     first = start_eval(run, cfg, folder, planner) if eval_every or epochs == 0 else None
     t0 = time.perf_counter()
@@ -109,7 +109,7 @@ def plot(curves: dict[str, list[dict]], path: Path, title: str) -> None:
         ax.set_xlabel("env steps")
         ax.set_ylabel(f"{label} (%)")
         ax.grid(alpha=0.3)
-    fig.axes[0].legend(fontsize=8)
+    next(ax for ax in fig.axes if ax.lines).legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -126,6 +126,8 @@ def main() -> int:
     p.add_argument("--epochs", type=int, default=8, help="RL epochs (0: SFT start points only)")
     p.add_argument("--eval-every", type=int, default=4)
     args = p.parse_args()
+    if args.epochs < 0:
+        p.error(f"--epochs must be >= 0, got {args.epochs}")
     from hiroc.pipeline import Run
     from hiroc.utils.io import read_json
 

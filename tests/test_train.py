@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from hiroc.cli import main
+from hiroc.cli import build_parser, main
 from hiroc.data import generate, load_task_demos, planner_samples, task_path
 from hiroc.models.planner import PlannerConfig
 from hiroc.train import PlannerSftConfig, train_planner
-from hiroc.train.loop import load_checkpoint
+from hiroc.train.loop import CHECKPOINT_EVERY, load_checkpoint
 from hiroc.train.presets import PRESETS, load_preset
 
 
@@ -153,3 +153,8 @@ def test_a_failed_folder_write_leaves_the_previous_folder_whole(tmp_path):
     write_folder_atomically(final, lambda d: (d / "b.txt").write_text("second"))
     assert sorted(p.name for p in final.iterdir()) == ["b.txt"]  # replaced whole
     assert [p.name for p in tmp_path.iterdir()] == ["checkpoint"]
+
+
+def test_cli_checkpoint_default_is_the_library_default():
+    args = build_parser().parse_args(["train", "executor", "--data", "d", "--out", "o"])
+    assert args.checkpoint_every == CHECKPOINT_EVERY

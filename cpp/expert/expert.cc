@@ -59,7 +59,7 @@ void ScriptedExpert::Reset() {
   queue_.clear();
   subgoal_ = -1;
   steps_ = 0;
-  still_steps_ = 0;
+  still_steps_ = -1;
   failed_grasps_.clear();
 }
 
@@ -630,7 +630,7 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
     }
     ++subgoal_;
     steps_ = 0;
-    still_steps_ = 0;
+    still_steps_ = -1;
     Plan(subgoal_);
   }
   const Waypoint& wp = queue_.front();
@@ -652,7 +652,8 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
   ++steps_;
   const bool reached =
       wp.until_grasped ? w.grasped_object() >= 0 : dp.norm() < wp.tol && dr.angle() < 0.06;
-  if ((w.EefPos() - still_at_).norm() > kStillMove || Angle(w.EefRot(), still_rot_) > kStillTurn) {
+  if (still_steps_ < 0 || (w.EefPos() - still_at_).norm() > kStillMove ||
+      Angle(w.EefRot(), still_rot_) > kStillTurn) {
     still_at_ = w.EefPos();
     still_rot_ = w.EefRot();
     still_steps_ = 0;
@@ -663,7 +664,7 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
   if ((steps_ >= wp.min_steps && (reached || stuck)) || steps_ >= wp.max_steps) {
     queue_.pop_front();
     steps_ = 0;
-    still_steps_ = 0;
+    still_steps_ = -1;
   }
   return true;
 }

@@ -75,12 +75,12 @@ class ScriptedExpert {
   std::deque<Waypoint> queue_;
   int subgoal_ = -1;
   int steps_ = 0;
-  // the hand's pose when it last moved 2 mm or turned 0.02 rad, and the steps since: a waypoint
-  // the arm has stopped short of (stretched to a joint limit, or pressed against something) is
-  // given up
+  // the hand's pose when it last moved 2 mm or turned 0.02 rad in this waypoint, and the steps
+  // since (-1: none yet, the next step sets it): a waypoint the arm has stopped short of
+  // (stretched to a joint limit, or pressed against something) is given up
   Eigen::Vector3d still_at_ = Eigen::Vector3d::Zero();
   Eigen::Matrix3d still_rot_ = Eigen::Matrix3d::Identity();
-  int still_steps_ = 0;
+  int still_steps_ = -1;
   double held_span_ = 0.06;  // the fingers' half span on the grasp PlanApproach chose
   // grasps that closed on nothing this episode (grip point, hand frame): the retry avoids them
   std::vector<std::pair<Eigen::Vector3d, Eigen::Matrix3d>> failed_grasps_;

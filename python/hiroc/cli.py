@@ -594,7 +594,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--checkpoint-every",
         type=int,
-        default=100,
+        default=100,  # hiroc.train.loop.CHECKPOINT_EVERY (not imported: --help stays torch-free)
         help="steps between checkpoints (default 100; always at the end)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default cpu; cuda: bf16)")

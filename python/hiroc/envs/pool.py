@@ -216,7 +216,8 @@ class EnvPool:
         (num_envs,) bool, optional: only those envs step and render (a rollout whose episodes
         end at different times); the others keep their state and get zero images.
         `render=False` skips the cameras: the observation has only "state" (a policy that acts
-        in chunks looks at one step in eight)."""
+        in chunks looks at one step in eight). An env that auto-resets on such a step has no
+        image of its new episode until a step renders."""
         if self._needs_reset:
             raise RuntimeError("call reset() before the first step")
         a = np.asarray(actions)

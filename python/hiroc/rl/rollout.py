@@ -167,7 +167,7 @@ class RolloutWorker:
             success[live & term[:n]] = True
             done_count[:] = (info["subgoal_done_steps"][:n] >= 0).sum(1)
             tracked[:] = [t or "" for t in info["subgoal"][:n]]
-            alive[:n] &= ~(term[:n] | trunc[:n])
+            alive[:n] &= ~(term[:n] | trunc[:n]) & (steps < limit)  # cfg.max_steps ends it too
 
         if video:
             frames[:, 0] = obs["agentview_image"][:n]
