@@ -8,8 +8,8 @@ where the time goes (env physics + rendering, planner, executor, the rest).
 The models have random weights (speed does not depend on them), sized by the preset. The
 reference, measured in the same run, is the bare env pool stepping the same envs with random
 actions and rendering where a rollout does (one step in eight); its steps/s over the rollout's
-is the price of the models in the loop. Target: the env
-and renderer take at most a third of rollout time.
+is the price of the models in the loop. Target: the env and renderer take at most a third of
+rollout time.
 """
 
 from __future__ import annotations

@@ -24,12 +24,17 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def flat_executor(run) -> Path:
-    """The instruction-conditioned executor, SFT'd like the subgoal one (same preset)."""
+    """The instruction-conditioned executor, SFT'd like the subgoal one (same preset); a killed
+    SFT resumes from its checkpoint, a finished one is not loaded again."""
     from hiroc.data import ExecutorDataset
     from hiroc.tokenizer import ActionTokenizer
     from hiroc.train import train_executor
+    from hiroc.utils.io import read_json
 
     out = run.out / "executor_flat"
+    state = out / "checkpoint" / "trainer.json"
+    if state.exists() and read_json(state)["step"] >= run.executor_cfg.steps:
+        return out
     files = run.demo_files()
     tok = ActionTokenizer.load(files[0].parent / "action_stats.json")
     train_executor(ExecutorDataset(files, "instruction"), tok, run.executor_cfg, run_dir=out)
@@ -69,7 +74,7 @@ def run_variant(run, variant: str, epochs: int, eval_every: int) -> list[dict]:
         "executor_flat" if cfg.executor_conditioning == "instruction" else "executor"
     )
     if folder.name == "executor_flat":
-        flat_executor(run)  # resumes a killed SFT; returns at once when it has finished
+        flat_executor(run)
     planner = load_planner(run.out / "planner") if cfg.uses_planner else None
     first = start_eval(run, cfg, folder, planner) if eval_every or epochs == 0 else None
     t0 = time.perf_counter()

@@ -102,6 +102,15 @@ def test_rendering_only_the_looked_at_steps_changes_nothing(runs):
     for key in ("bins", "steps", "agentview", "eye_in_hand", "proprio", "call_mask"):
         assert np.array_equal(getattr(plain, key), getattr(video, key)), key
     assert video.frames.shape[1] == worker.step_limit() + 1
+    # a step limit that is not a whole number of chunks still ends the episodes (and the video)
+    short = RolloutWorker(
+        "spatial",
+        load_executor(runs / "instruction"),
+        None,
+        _cfg(variant="no-planner", max_steps=23),
+    )
+    r = short.collect([0, 1], [3, 5], seed=4, video=True)
+    assert (r.steps <= 23).all() and r.frames.shape[1] == 24
 
 
 def test_a_short_batch_and_greedy_evaluation(runs):
