@@ -14,10 +14,9 @@ actions uniform in [-1, 1] (`--actions zero` for zeros), auto-resets included as
                calls its private C++ pool's observe), env-frames/s, one frame = both cameras
   step+render  EnvPool.step with both cameras, env-steps/s
 "per core" divides by the threads used. Every measurement with n threads runs in its own fresh
-process started with HIROC_NUM_THREADS=n (and hiroc.set_num_threads(n)) and LP_NUM_THREADS=n
-(0 for one thread: llvmpipe then rasterises in the calling thread, so it uses one core):
-rendering is Mesa's llvmpipe (software GL), whose rasteriser thread count is read from
-LP_NUM_THREADS when its first context is made, so it is fixed per process.
+process started with HIROC_NUM_THREADS=n (and hiroc.set_num_threads(n)) and LP_NUM_THREADS
+unset: the pool then renders on n lanes, each its own copy of Mesa's llvmpipe (software GL)
+rasterising in the thread that draws (docs/envs.md), so n threads use n cores.
 Thread scaling: step+render at 32 envs, 2 threads over 1 thread; target >= 1.7x.
 Memory: VmRSS (/proc/self/status) of a process holding a 64-env pool with both cameras after a
 few steps; target < 2 GiB.
@@ -113,9 +112,8 @@ def time_steps(pool, actions: np.ndarray, warmup: int) -> tuple[float, int]:
 def worker_rates(threads: int, envs: list[int], size: str, action_kind: str) -> dict:
     import hiroc
 
-    if os.environ.get("LP_NUM_THREADS") != lp_threads(threads):
-        need = lp_threads(threads)
-        raise SystemExit(f"worker for {threads} thread(s) needs LP_NUM_THREADS={need}")
+    if "LP_NUM_THREADS" in os.environ:
+        raise SystemExit("workers run with LP_NUM_THREADS unset (it turns render lanes off)")
     hiroc.set_num_threads(threads)
     cfg = SIZES[size]
     rows, backend = [], None
@@ -147,7 +145,6 @@ def worker_rates(threads: int, envs: list[int], size: str, action_kind: str) -> 
         "rows": rows,
         "gl_backend": backend,
         "hiroc_threads": hiroc.get_num_threads(),
-        "lp_num_threads": os.environ["LP_NUM_THREADS"],
     }
 
 
@@ -176,14 +173,9 @@ def worker_memory(threads: int, size: str, action_kind: str) -> dict:
 
 
 # ---- parent side -----------------------------------------------------------------------
-def lp_threads(threads: int) -> str:
-    # llvmpipe with 1 rasteriser thread still renders beside the calling thread (two threads);
-    # 0 rasterises in the calling thread, so one thread really is one core
-    return "0" if threads == 1 else str(threads)
-
-
 def thread_env(threads: int) -> dict[str, str]:
-    env = dict(os.environ, HIROC_NUM_THREADS=str(threads), LP_NUM_THREADS=lp_threads(threads))
+    env = {k: v for k, v in os.environ.items() if k != "LP_NUM_THREADS"}
+    env["HIROC_NUM_THREADS"] = str(threads)
     env.update({var: str(threads) for var in THREAD_VARS})
     return env
 
@@ -424,8 +416,8 @@ def main() -> int:
         f"{' (quick: small counts)' if args.quick else ''}"
     )
     print(
-        f"GL: {backend}; rendering threads = LP_NUM_THREADS = the thread count (0 for 1), "
-        f"physics threads = hiroc.set_num_threads; each thread count in its own process, "
+        f"GL: {backend}; render lanes and physics threads = hiroc.set_num_threads, "
+        f"LP_NUM_THREADS unset; each thread count in its own process, "
         f"best of {args.repeats} alternating runs"
     )
     busy = "noisy numbers" if others["all"] > 0.1 else "quiet"

@@ -177,6 +177,30 @@ def test_pool_images_bit_equal_single_envs(pool_and_singles):
                 assert np.array_equal(step[key][i], single[t][key][0]), (t, key, i)
 
 
+def test_render_lanes_change_no_pixel(monkeypatch):
+    # a pool renders on one lane per thread (its own copy of llvmpipe each): 1 and 3 lanes must
+    # give the same bytes
+    import hiroc
+
+    monkeypatch.delenv("LP_NUM_THREADS", raising=False)  # set, it turns lanes off
+    actions = random_actions(12, 3, seed=9)
+    runs, backends = [], []
+    threads = hiroc.get_num_threads()
+    try:
+        for n in (1, 3):
+            hiroc.set_num_threads(n)
+            pool = EnvPool("long", [0, 4, 9], camera_size=48)
+            backends.append(pool.gl_backend)
+            runs.append(rollout(pool, actions, seed=3))
+    finally:
+        hiroc.set_num_threads(threads)
+    if backends[0].startswith("osmesa"):
+        assert "lanes" not in backends[0] and backends[1].endswith("x 3 lanes"), backends
+    for a, b in zip(*runs):
+        for key in IMAGE_KEYS:
+            assert np.array_equal(a[key], b[key]), key
+
+
 def test_same_seed_same_trajectory():
     actions = random_actions(20, 2, seed=6)
     first = rollout(EnvPool("object", [1, 8]), actions, seed=4)

@@ -4,10 +4,13 @@
 
 #include <dlfcn.h>
 
+#include <algorithm>
+#include <array>
 #include <cstdlib>
 #include <mutex>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 namespace hiroc::render {
@@ -37,6 +40,27 @@ std::string Renderer(const GlContext& ctx) {
   return r ? reinterpret_cast<const char*>(r) : "?";
 }
 
+// llvmpipe's rasteriser threads in the process's shared library: LP_NUM_THREADS, by default one
+// per core on a multi-core machine (none on one core).
+int SharedRasteriserThreads() {
+  if (const char* lp = std::getenv("LP_NUM_THREADS")) return std::max(0, std::atoi(lp));
+  const int cores = static_cast<int>(std::thread::hardware_concurrency());
+  return cores > 1 ? cores : 0;
+}
+
+const std::vector<const char*> kOsmesaNames = {"libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so"};
+
+void* OpenOsmesa() {
+  std::string error;
+  void* lib = OpenFirst(kOsmesaNames, &error);
+  if (!lib) {
+    throw std::runtime_error("OSMesa is not installed (" + error +
+                             "). Install it (Debian/Ubuntu: apt-get install libosmesa6) or use "
+                             "the EGL backend (HIROC_GL=egl).");
+  }
+  return lib;
+}
+
 // ---- OSMesa (enums from GL/osmesa.h) ----
 constexpr int kOsmesaFormat = 0x22, kOsmesaDepthBits = 0x30, kOsmesaStencilBits = 0x31,
               kOsmesaProfile = 0x33, kOsmesaCoreProfile = 0x34, kOsmesaMajor = 0x36,
@@ -44,18 +68,17 @@ constexpr int kOsmesaFormat = 0x22, kOsmesaDepthBits = 0x30, kOsmesaStencilBits 
 
 class OsmesaContext : public GlContext {
  public:
-  OsmesaContext() {
-    std::string error;
-    lib_ = OpenFirst({"libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so"}, &error);
-    if (!lib_) {
-      throw std::runtime_error("OSMesa is not installed (" + error +
-                               "). Install it (Debian/Ubuntu: apt-get install libosmesa6) or use "
-                               "the EGL backend (HIROC_GL=egl).");
-    }
+  // lib: a shared or a lane's private copy of libOSMesa
+  OsmesaContext(void* lib, bool isolated) : lib_(lib) {
+    isolated_ = isolated;
     create_ = Symbol<CreateFn>(lib_, "OSMesaCreateContextAttribs");
     make_current_ = Symbol<MakeCurrentFn>(lib_, "OSMesaMakeCurrent");
     destroy_ = Symbol<DestroyFn>(lib_, "OSMesaDestroyContext");
     get_proc_ = Symbol<GetProcFn>(lib_, "OSMesaGetProcAddress");
+    // A private copy brings its own libc, whose per-thread ctype tables are set up only on the
+    // thread that loaded it (glibc inits them in threads its own pthread_create starts); LLVM's
+    // shader compiler reads them, so every thread that renders sets them first.
+    if (isolated) ctype_init_ = Symbol<void (*)()>(lib_, "__ctype_init");
     const int attribs[] = {kOsmesaFormat, kGlRgba, kOsmesaDepthBits, 0, kOsmesaStencilBits, 0,
                            kOsmesaProfile, kOsmesaCoreProfile, kOsmesaMajor, 3, kOsmesaMinor, 3,
                            0};
@@ -64,6 +87,7 @@ class OsmesaContext : public GlContext {
     MakeCurrent();
     name_ = "osmesa (" + Renderer(*this) + ")";
     Release();
+    rasteriser_threads_ = isolated ? 0 : SharedRasteriserThreads();
   }
   ~OsmesaContext() override {
     if (ctx_) destroy_(ctx_);
@@ -71,6 +95,7 @@ class OsmesaContext : public GlContext {
   }
   // rendering goes to our own framebuffer object; OSMesa only needs some buffer to be current
   void MakeCurrent() override {
+    if (ctype_init_) ctype_init_();
     if (!make_current_(ctx_, pixel_, kGlUnsignedByte, 1, 1)) {
       throw std::runtime_error("OSMesaMakeCurrent failed");
     }
@@ -92,6 +117,7 @@ class OsmesaContext : public GlContext {
   MakeCurrentFn make_current_ = nullptr;
   DestroyFn destroy_ = nullptr;
   GetProcFn get_proc_ = nullptr;
+  void (*ctype_init_)() = nullptr;  // the private copy's libc, see the constructor
   unsigned char pixel_[4] = {};
   std::string name_;
 };
@@ -156,6 +182,7 @@ class EglContext : public GlContext {
     MakeCurrent();
     name_ = "egl (" + Renderer(*this) + ")";
     Release();
+    rasteriser_threads_ = SharedRasteriserThreads();
   }
   ~EglContext() override {
     if (ctx_) {
@@ -205,14 +232,60 @@ namespace {
 std::mutex process_backend_mutex;
 GlBackend process_backend = GlBackend::kAuto;
 
-std::unique_ptr<GlContext> Make(GlBackend backend) {
-  if (backend == GlBackend::kOsmesa) return std::make_unique<OsmesaContext>();
-  return std::make_unique<EglContext>();
+// Sets an unset environment variable for one scope.
+class TemporaryEnv {
+ public:
+  TemporaryEnv(const char* name, const char* value) : name_(name) { setenv(name, value, 1); }
+  ~TemporaryEnv() { unsetenv(name_); }
+
+ private:
+  const char* name_;
+};
+
+// The lanes' private copies of libOSMesa, loaded on first use and kept for the process (Mesa does
+// not survive dlclose). nullptr: not loaded yet; a failed load is not retried.
+std::array<void*, GlContext::kMaxLanes> lane_libraries{};
+std::array<bool, GlContext::kMaxLanes> lane_failed{};
+
+// A context on `lane`'s private OSMesa, or nullptr when the copy cannot be loaded (no OSMesa, or
+// glibc out of namespaces or static TLS).
+std::unique_ptr<GlContext> MakeIsolatedOsmesa(int lane) {
+  if (lane_failed[lane]) return nullptr;
+  if (lane_libraries[lane]) return std::make_unique<OsmesaContext>(lane_libraries[lane], true);
+  // the copy's llvmpipe reads LP_NUM_THREADS (unset here: set, there are no lanes) through the
+  // same environment when its first context makes its screen: 0 rasterises in the calling thread
+  const TemporaryEnv in_caller("LP_NUM_THREADS", "0");
+  for (const char* name : kOsmesaNames) {
+    if (void* lib = dlmopen(LM_ID_NEWLM, name, RTLD_NOW | RTLD_LOCAL)) {
+      try {
+        auto ctx = std::make_unique<OsmesaContext>(lib, true);
+        lane_libraries[lane] = lib;
+        return ctx;
+      } catch (const std::exception&) {
+        break;
+      }
+    }
+  }
+  lane_failed[lane] = true;
+  return nullptr;
+}
+
+std::unique_ptr<GlContext> Make(GlBackend backend, int lane) {
+  if (backend == GlBackend::kEgl) return std::make_unique<EglContext>();
+  if (lane >= 0 && !std::getenv("LP_NUM_THREADS")) {
+    if (auto ctx = MakeIsolatedOsmesa(lane)) return ctx;
+  }
+  static void* shared = OpenOsmesa();
+  return std::make_unique<OsmesaContext>(shared, false);
 }
 
 }  // namespace
 
-std::unique_ptr<GlContext> GlContext::Create(GlBackend backend) {
+std::unique_ptr<GlContext> GlContext::Create(GlBackend backend, int lane) {
+  if (lane >= kMaxLanes) {
+    throw std::invalid_argument("render lane " + std::to_string(lane) + " out of range [0, " +
+                                std::to_string(kMaxLanes) + ")");
+  }
   std::lock_guard<std::mutex> lock(process_backend_mutex);
   if (backend == GlBackend::kAuto) {
     const char* env = std::getenv("HIROC_GL");
@@ -227,15 +300,15 @@ std::unique_ptr<GlContext> GlContext::Create(GlBackend backend) {
   }
   std::unique_ptr<GlContext> ctx;
   if (backend != GlBackend::kAuto) {
-    ctx = Make(backend);
+    ctx = Make(backend, lane);
   } else {
     try {
       backend = GlBackend::kOsmesa;
-      ctx = Make(backend);
+      ctx = Make(backend, lane);
     } catch (const std::exception& osmesa) {
       try {
         backend = GlBackend::kEgl;
-        ctx = Make(backend);
+        ctx = Make(backend, lane);
       } catch (const std::exception& egl) {
         throw std::runtime_error(std::string("no headless OpenGL: ") + osmesa.what() + " | " +
                                  egl.what());

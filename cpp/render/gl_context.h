@@ -1,6 +1,12 @@
 // A headless OpenGL 3.3 core context behind one interface: OSMesa (Mesa's llvmpipe in-process; the
 // default) or EGL (surfaceless Mesa, or a GPU's EGL device). Both libraries are opened at run time,
 // so a machine without one still builds and runs with the other (Mesa 25.1+ ships no OSMesa).
+//
+// Render lanes: llvmpipe has one rasteriser per loaded library, which every context of the process
+// queues on, so contexts on two threads do not render in parallel. A lane is a private copy of
+// OSMesa (dlmopen into its own link-map namespace, with its own Mesa, LLVM and libc state) whose
+// llvmpipe rasterises in the calling thread; one thread per lane renders in parallel without
+// llvmpipe's thread hand-offs.
 #pragma once
 
 #include <memory>
@@ -22,12 +28,24 @@ class GlContext {
   virtual void Release() = 0;
   virtual void* GetProcAddress(const char* name) const = 0;
   virtual std::string name() const = 0;  // e.g. "osmesa (llvmpipe ...)"
+  // Whether this context has a rasteriser of its own (a lane's private library).
+  bool isolated() const { return isolated_; }
+  // Threads llvmpipe rasterises on beside the calling thread (0: in the calling thread).
+  int rasteriser_threads() const { return rasteriser_threads_; }
 
   // kAuto reads HIROC_GL ("osmesa" / "egl"), else keeps the backend this process already uses,
   // else tries OSMesa, then EGL. A missing library raises std::runtime_error saying which package
   // to install; asking for the other backend than the process already uses raises too (the two
   // share Mesa's GL dispatch and cannot be mixed).
-  static std::unique_ptr<GlContext> Create(GlBackend backend = GlBackend::kAuto);
+  // lane >= 0 asks for a context on render lane `lane` (at most kMaxLanes). It is isolated only
+  // with OSMesa, with LP_NUM_THREADS unset (set, it chooses llvmpipe's threading for the process)
+  // and when the private copy loads; otherwise it is an ordinary shared context.
+  static std::unique_ptr<GlContext> Create(GlBackend backend = GlBackend::kAuto, int lane = -1);
+  static constexpr int kMaxLanes = 8;  // glibc has 16 link-map namespaces in all
+
+ protected:
+  bool isolated_ = false;
+  int rasteriser_threads_ = 0;
 };
 
 // Binds a context for one scope: renderers on a thread pool run on whichever thread is free.

@@ -6,9 +6,9 @@
 #include <cstring>
 #include <stdexcept>
 #include <string>
-#include <thread>
 #include <unordered_map>
 
+#include "cpp/common/parallel.h"
 #include "cpp/render/gl_api.h"
 #include "cpp/render/mesh.h"
 #include "cpp/render/shaders.h"
@@ -35,14 +35,6 @@ constexpr int kMaxImageSide = 4096;
 // fill the last one (reading a framebuffer back waits for everything queued).
 constexpr int kViewsPerPass = 16;
 constexpr size_t kMaxRoundBytes = size_t{64} << 20;  // render targets of one round
-
-// Whether llvmpipe rasterises on its own threads (LP_NUM_THREADS, by default one per core on a
-// multi-core machine). Without them it rasterises in the calling thread, where views drawn one at
-// a time into one framebuffer stay in cache and batching them only costs (about 12% measured).
-bool RasteriserThreads() {
-  const char* lp = std::getenv("LP_NUM_THREADS");
-  return lp ? std::atoi(lp) > 0 : std::thread::hardware_concurrency() > 1;
-}
 
 Isometry3d PoseFrom(const Vector3d& pos, const Quaterniond& q) {
   Isometry3d t = Isometry3d::Identity();
@@ -160,9 +152,20 @@ CameraView EyeInHandCamera(const sim::World& world) {
   return cam;
 }
 
-struct SceneRenderer::Gl {
-  explicit Gl(const GlContext& ctx) : api(ctx) {}
-  GlApi api;
+namespace {
+
+struct SceneSlot {
+  GLuint vao = 0, vbo = 0, ebo = 0;
+  GLsizei indices = 0;
+  int bodies = 0;  // dynamic bodies (slot 0 of the matrix table is the world frame)
+};
+
+}  // namespace
+
+// One lane's context and everything it holds: program, textures, render targets, env meshes.
+struct SceneRenderer::Lane {
+  std::unique_ptr<GlContext> ctx;
+  std::unique_ptr<GlApi> api;
   GLuint program = 0;
   struct Target {  // one pass's layered framebuffer
     GLuint fbo = 0, color = 0, seg = 0, depth = 0;
@@ -175,36 +178,108 @@ struct SceneRenderer::Gl {
   GLint u_patterns = -1, u_bodies = -1, u_body_base = -1, u_view_proj = -1, u_layer = -1,
         u_cam_pos = -1, u_ambient = -1, u_light_dir = -1, u_light_color = -1, u_backdrop = -1,
         u_table_color = -1, u_wall_color = -1, u_floor_color = -1;
+  std::vector<std::unique_ptr<SceneSlot>> slots;  // by env slot; only this lane's are set
+  std::vector<float> bodies;                      // 3 x 4 row-major matrices of a call's bodies
+  std::vector<uint8_t> pixels;                    // read-back staging
+  std::vector<float> depths;
+
+  explicit Lane(std::unique_ptr<GlContext> context);
+  ~Lane();
 
   void Check(const char* what) const {
-    const GLenum e = api.GetError();
+    const GLenum e = api->GetError();
     if (e != GL_NO_ERROR) {
       throw std::runtime_error(std::string("OpenGL error ") + std::to_string(e) + " in " + what);
     }
   }
   GLuint Compile(GLenum type, const char* source) const {
-    GLuint s = api.CreateShader(type);
-    api.ShaderSource(s, 1, &source, nullptr);
-    api.CompileShader(s);
+    GLuint s = api->CreateShader(type);
+    api->ShaderSource(s, 1, &source, nullptr);
+    api->CompileShader(s);
     GLint ok = 0;
-    api.GetShaderiv(s, GL_COMPILE_STATUS, &ok);
+    api->GetShaderiv(s, GL_COMPILE_STATUS, &ok);
     if (!ok) {
       char log[2048];
-      api.GetShaderInfoLog(s, sizeof(log), nullptr, log);
+      api->GetShaderInfoLog(s, sizeof(log), nullptr, log);
       throw std::runtime_error(std::string("shader compile failed: ") + log);
     }
     return s;
   }
+  // at least `count` layered render targets of at least `layers` layers each
+  void EnsureTargets(int count, int layers, int width, int height);
+  void DeleteTargets();
+  void UploadBodies();
 };
 
-struct SceneRenderer::Slot {
-  GLuint vao = 0, vbo = 0, ebo = 0;
-  GLsizei indices = 0;
-  int bodies = 0;  // dynamic bodies (slot 0 of the matrix table is the world frame)
-};
+SceneRenderer::Lane::Lane(std::unique_ptr<GlContext> context) : ctx(std::move(context)) {
+  const CurrentContext current(*ctx);
+  api = std::make_unique<GlApi>(*ctx);
+  const GlApi& g = *api;
+  const GLuint vs = Compile(GL_VERTEX_SHADER, kVertexShader);
+  const GLuint fs = Compile(GL_FRAGMENT_SHADER, kFragmentShader);
+  program = g.CreateProgram();
+  g.AttachShader(program, vs);
+  g.AttachShader(program, fs);
+  g.LinkProgram(program);
+  g.DeleteShader(vs);
+  g.DeleteShader(fs);
+  GLint ok = 0;
+  g.GetProgramiv(program, GL_LINK_STATUS, &ok);
+  if (!ok) {
+    char log[2048];
+    g.GetProgramInfoLog(program, sizeof(log), nullptr, log);
+    throw std::runtime_error(std::string("shader link failed: ") + log);
+  }
+  u_bodies = g.GetUniformLocation(program, "u_bodies");
+  u_patterns = g.GetUniformLocation(program, "u_patterns");
+  u_body_base = g.GetUniformLocation(program, "u_body_base");
+  u_view_proj = g.GetUniformLocation(program, "u_view_proj");
+  u_layer = g.GetUniformLocation(program, "u_layer");
+  u_cam_pos = g.GetUniformLocation(program, "u_cam_pos");
+  u_ambient = g.GetUniformLocation(program, "u_ambient");
+  u_light_dir = g.GetUniformLocation(program, "u_light_dir");
+  u_light_color = g.GetUniformLocation(program, "u_light_color");
+  u_backdrop = g.GetUniformLocation(program, "u_backdrop");
+  u_table_color = g.GetUniformLocation(program, "u_table_color");
+  u_wall_color = g.GetUniformLocation(program, "u_wall_color");
+  u_floor_color = g.GetUniformLocation(program, "u_floor_color");
+  g.GenBuffers(1, &body_buffer);
+  g.GenTextures(1, &body_texture);
+  const std::vector<uint8_t> pattern_texels = MakePatterns();
+  g.GenTextures(1, &patterns);
+  g.BindTexture(GL_TEXTURE_2D_ARRAY, patterns);
+  g.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
+  g.TexImage3D(GL_TEXTURE_2D_ARRAY, 0, GL_R8, kPatternSize, kPatternSize, kNumPatternLayers, 0,
+               GL_RED, GL_UNSIGNED_BYTE, pattern_texels.data());
+  g.GenerateMipmap(GL_TEXTURE_2D_ARRAY);
+  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_NEAREST);
+  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_WRAP_S, GL_REPEAT);
+  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_WRAP_T, GL_REPEAT);
+  g.Enable(GL_DEPTH_TEST);
+  Check("renderer setup");
+  g.GenFramebuffers(1, &read_fbo);
+}
+
+SceneRenderer::Lane::~Lane() {
+  const CurrentContext current(*ctx);
+  const GlApi& g = *api;
+  for (auto& s : slots) {
+    if (!s) continue;
+    g.DeleteVertexArrays(1, &s->vao);
+    g.DeleteBuffers(1, &s->vbo);
+    g.DeleteBuffers(1, &s->ebo);
+  }
+  g.DeleteBuffers(1, &body_buffer);
+  g.DeleteTextures(1, &body_texture);
+  g.DeleteTextures(1, &patterns);
+  DeleteTargets();
+  g.DeleteFramebuffers(1, &read_fbo);
+  g.DeleteProgram(program);
+}
 
 SceneRenderer::SceneRenderer(int height, int width, const std::vector<Camera>& cameras,
-                             GlBackend backend)
+                             GlBackend backend, int lanes)
     : height_(height), width_(width), cameras_(cameras) {
   if (height < 1 || width < 1 || height > kMaxImageSide || width > kMaxImageSide) {
     throw std::invalid_argument("image size must be between 1 and " +
@@ -212,76 +287,23 @@ SceneRenderer::SceneRenderer(int height, int width, const std::vector<Camera>& c
                                 std::to_string(height) + "x" + std::to_string(width));
   }
   if (cameras.empty()) throw std::invalid_argument("at least one camera is needed");
-  ctx_ = GlContext::Create(backend);
-  const CurrentContext current(*ctx_);
-  gl_ = std::make_unique<Gl>(*ctx_);
-  const GlApi& g = gl_->api;
-  const GLuint vs = gl_->Compile(GL_VERTEX_SHADER, kVertexShader);
-  const GLuint fs = gl_->Compile(GL_FRAGMENT_SHADER, kFragmentShader);
-  gl_->program = g.CreateProgram();
-  g.AttachShader(gl_->program, vs);
-  g.AttachShader(gl_->program, fs);
-  g.LinkProgram(gl_->program);
-  g.DeleteShader(vs);
-  g.DeleteShader(fs);
-  GLint ok = 0;
-  g.GetProgramiv(gl_->program, GL_LINK_STATUS, &ok);
-  if (!ok) {
-    char log[2048];
-    g.GetProgramInfoLog(gl_->program, sizeof(log), nullptr, log);
-    throw std::runtime_error(std::string("shader link failed: ") + log);
+  if (lanes < 0) throw std::invalid_argument("lanes must be >= 0 (0: one per thread)");
+  const int wanted = std::min(lanes > 0 ? lanes : GetNumThreads(), GlContext::kMaxLanes);
+  lanes_.push_back(std::make_unique<Lane>(GlContext::Create(backend, 0)));
+  // a shared context's rasteriser serves every context of the process: more lanes would queue
+  for (int k = 1; k < wanted && lanes_[0]->ctx->isolated(); ++k) {
+    std::unique_ptr<GlContext> ctx = GlContext::Create(backend, k);
+    if (!ctx->isolated()) break;
+    lanes_.push_back(std::make_unique<Lane>(std::move(ctx)));
   }
-  const GLuint p = gl_->program;
-  gl_->u_bodies = g.GetUniformLocation(p, "u_bodies");
-  gl_->u_patterns = g.GetUniformLocation(p, "u_patterns");
-  gl_->u_body_base = g.GetUniformLocation(p, "u_body_base");
-  gl_->u_view_proj = g.GetUniformLocation(p, "u_view_proj");
-  gl_->u_layer = g.GetUniformLocation(p, "u_layer");
-  gl_->u_cam_pos = g.GetUniformLocation(p, "u_cam_pos");
-  gl_->u_ambient = g.GetUniformLocation(p, "u_ambient");
-  gl_->u_light_dir = g.GetUniformLocation(p, "u_light_dir");
-  gl_->u_light_color = g.GetUniformLocation(p, "u_light_color");
-  gl_->u_backdrop = g.GetUniformLocation(p, "u_backdrop");
-  gl_->u_table_color = g.GetUniformLocation(p, "u_table_color");
-  gl_->u_wall_color = g.GetUniformLocation(p, "u_wall_color");
-  gl_->u_floor_color = g.GetUniformLocation(p, "u_floor_color");
-  g.GenBuffers(1, &gl_->body_buffer);
-  g.GenTextures(1, &gl_->body_texture);
-  const std::vector<uint8_t> patterns = MakePatterns();
-  g.GenTextures(1, &gl_->patterns);
-  g.BindTexture(GL_TEXTURE_2D_ARRAY, gl_->patterns);
-  g.PixelStorei(GL_UNPACK_ALIGNMENT, 1);
-  g.TexImage3D(GL_TEXTURE_2D_ARRAY, 0, GL_R8, kPatternSize, kPatternSize, kNumPatternLayers, 0,
-               GL_RED, GL_UNSIGNED_BYTE, patterns.data());
-  g.GenerateMipmap(GL_TEXTURE_2D_ARRAY);
-  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_NEAREST);
-  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_WRAP_S, GL_REPEAT);
-  g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_WRAP_T, GL_REPEAT);
-  g.Enable(GL_DEPTH_TEST);
-  gl_->Check("renderer setup");
-  g.GenFramebuffers(1, &gl_->read_fbo);
 }
 
-SceneRenderer::~SceneRenderer() {
-  if (!gl_) return;
-  const CurrentContext current(*ctx_);
-  const GlApi& g = gl_->api;
-  for (auto& s : slots_) {
-    if (!s) continue;
-    g.DeleteVertexArrays(1, &s->vao);
-    g.DeleteBuffers(1, &s->vbo);
-    g.DeleteBuffers(1, &s->ebo);
-  }
-  g.DeleteBuffers(1, &gl_->body_buffer);
-  g.DeleteTextures(1, &gl_->body_texture);
-  g.DeleteTextures(1, &gl_->patterns);
-  DeleteTargets();
-  g.DeleteFramebuffers(1, &gl_->read_fbo);
-  g.DeleteProgram(gl_->program);
-}
+SceneRenderer::~SceneRenderer() = default;
 
-std::string SceneRenderer::backend_name() const { return ctx_->name(); }
+std::string SceneRenderer::backend_name() const {
+  const std::string name = lanes_[0]->ctx->name();
+  return lanes() > 1 ? name + " x " + std::to_string(lanes()) + " lanes" : name;
+}
 
 void SceneRenderer::SetScene(int slot, const tasks::TaskEnv& env) {
   if (slot < 0) throw std::invalid_argument("negative scene slot");
@@ -330,21 +352,22 @@ void SceneRenderer::SetScene(int slot, const tasks::TaskEnv& env) {
     }
   }
 
-  const CurrentContext current(*ctx_);
-  const GlApi& g = gl_->api;
-  if (slot >= static_cast<int>(slots_.size())) slots_.resize(slot + 1);
-  if (!slots_[slot]) {
-    slots_[slot] = std::make_unique<Slot>();
-    g.GenVertexArrays(1, &slots_[slot]->vao);
-    g.GenBuffers(1, &slots_[slot]->vbo);
-    g.GenBuffers(1, &slots_[slot]->ebo);
+  Lane& lane = *lanes_[slot % lanes()];
+  const CurrentContext current(*lane.ctx);
+  const GlApi& g = *lane.api;
+  if (slot >= static_cast<int>(lane.slots.size())) lane.slots.resize(slot + 1);
+  if (!lane.slots[slot]) {
+    lane.slots[slot] = std::make_unique<SceneSlot>();
+    g.GenVertexArrays(1, &lane.slots[slot]->vao);
+    g.GenBuffers(1, &lane.slots[slot]->vbo);
+    g.GenBuffers(1, &lane.slots[slot]->ebo);
   }
   // shared corners drawn once: llvmpipe's vertex stage (shading and its per-vertex bookkeeping)
   // costs as much as the pixels at this size, and indexing cuts it several times over
   std::vector<Vertex> unique;
   std::vector<GLuint> indices;
   IndexVertices(verts, &unique, &indices);
-  Slot& s = *slots_[slot];
+  SceneSlot& s = *lane.slots[slot];
   g.BindVertexArray(s.vao);
   g.BindBuffer(GL_ARRAY_BUFFER, s.vbo);
   g.BufferData(GL_ARRAY_BUFFER, static_cast<GLsizeiptr>(unique.size() * sizeof(Vertex)),
@@ -367,68 +390,67 @@ void SceneRenderer::SetScene(int slot, const tasks::TaskEnv& env) {
   g.BindVertexArray(0);
   s.indices = static_cast<GLsizei>(indices.size());
   s.bodies = world.num_bodies();
-  gl_->Check("scene upload");
+  lane.Check("scene upload");
 }
 
-void SceneRenderer::DeleteTargets() {
-  const GlApi& g = gl_->api;
-  for (const Gl::Target& t : gl_->targets) {
-    g.DeleteFramebuffers(1, &t.fbo);
+void SceneRenderer::Lane::DeleteTargets() {
+  for (const Target& t : targets) {
+    api->DeleteFramebuffers(1, &t.fbo);
     const GLuint textures[3] = {t.color, t.seg, t.depth};
-    g.DeleteTextures(3, textures);
+    api->DeleteTextures(3, textures);
   }
-  gl_->targets.clear();
+  targets.clear();
 }
 
-void SceneRenderer::EnsureTargets(int count, int layers) {
-  if (count <= static_cast<int>(gl_->targets.size()) && layers <= gl_->layers) return;
-  const GlApi& g = gl_->api;
-  layers = std::max(layers, gl_->layers);
-  count = std::max(count, static_cast<int>(gl_->targets.size()));
+void SceneRenderer::Lane::EnsureTargets(int count, int want_layers, int width, int height) {
+  if (count <= static_cast<int>(targets.size()) && want_layers <= layers) return;
+  const GlApi& g = *api;
+  want_layers = std::max(want_layers, layers);
+  count = std::max(count, static_cast<int>(targets.size()));
   DeleteTargets();
   const auto make = [&](GLuint* tex, GLenum internal, GLenum format, GLenum type) {
     g.GenTextures(1, tex);
     g.BindTexture(GL_TEXTURE_2D_ARRAY, *tex);
-    g.TexImage3D(GL_TEXTURE_2D_ARRAY, 0, static_cast<GLint>(internal), width_, height_, layers, 0,
-                 format, type, nullptr);
+    g.TexImage3D(GL_TEXTURE_2D_ARRAY, 0, static_cast<GLint>(internal), width, height, want_layers,
+                 0, format, type, nullptr);
     g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
     g.TexParameteri(GL_TEXTURE_2D_ARRAY, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
   };
   for (int k = 0; k < count; ++k) {
-    Gl::Target t;
+    Target t;
     make(&t.color, GL_RGBA8, GL_RGBA, GL_UNSIGNED_BYTE);
     make(&t.seg, GL_R32I, GL_RED_INTEGER, GL_INT);
     make(&t.depth, GL_DEPTH_COMPONENT32F, GL_DEPTH_COMPONENT, GL_FLOAT);
     g.GenFramebuffers(1, &t.fbo);
-    gl_->targets.push_back(t);
+    targets.push_back(t);
     g.BindFramebuffer(GL_FRAMEBUFFER, t.fbo);
     g.FramebufferTexture(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, t.color, 0);
     g.FramebufferTexture(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT1, t.seg, 0);
     g.FramebufferTexture(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, t.depth, 0);
     if (g.CheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE) {
-      throw std::runtime_error("the offscreen framebuffer (" + std::to_string(width_) + "x" +
-                               std::to_string(height_) + " x " + std::to_string(layers) +
+      throw std::runtime_error("the offscreen framebuffer (" + std::to_string(width) + "x" +
+                               std::to_string(height) + " x " + std::to_string(want_layers) +
                                " layers) is incomplete");
     }
   }
   g.BindTexture(GL_TEXTURE_2D_ARRAY, 0);
   g.BindFramebuffer(GL_FRAMEBUFFER, 0);
-  gl_->layers = layers;
-  gl_->Check("framebuffer");
+  layers = want_layers;
+  Check("framebuffer");
 }
 
-void SceneRenderer::EnsureBodyTable(size_t floats) {
-  const GlApi& g = gl_->api;
-  g.BindBuffer(GL_TEXTURE_BUFFER, gl_->body_buffer);
-  if (floats > gl_->body_capacity) {
-    gl_->body_capacity = std::max(floats, 2 * gl_->body_capacity);
-    g.BufferData(GL_TEXTURE_BUFFER, static_cast<GLsizeiptr>(gl_->body_capacity * sizeof(float)),
-                 nullptr, GL_STREAM_DRAW);
-    g.BindTexture(GL_TEXTURE_BUFFER, gl_->body_texture);
-    g.TexBuffer(GL_TEXTURE_BUFFER, GL_RGBA32F, gl_->body_buffer);
+void SceneRenderer::Lane::UploadBodies() {
+  const GlApi& g = *api;
+  g.BindBuffer(GL_TEXTURE_BUFFER, body_buffer);
+  if (bodies.size() > body_capacity) {
+    body_capacity = std::max(bodies.size(), 2 * body_capacity);
+    g.BufferData(GL_TEXTURE_BUFFER, static_cast<GLsizeiptr>(body_capacity * sizeof(float)), nullptr,
+                 GL_STREAM_DRAW);
+    g.BindTexture(GL_TEXTURE_BUFFER, body_texture);
+    g.TexBuffer(GL_TEXTURE_BUFFER, GL_RGBA32F, body_buffer);
   }
-  g.BufferSubData(GL_TEXTURE_BUFFER, 0, static_cast<GLsizeiptr>(floats * sizeof(float)),
-                  bodies_.data());
+  g.BufferSubData(GL_TEXTURE_BUFFER, 0, static_cast<GLsizeiptr>(bodies.size() * sizeof(float)),
+                  bodies.data());
 }
 
 void SceneRenderer::Render(const std::vector<int>& slots,
@@ -441,31 +463,51 @@ void SceneRenderer::Render(const std::vector<int>& slots,
     throw std::invalid_argument("one look per env, or none");
   }
   if (!out.rgb) throw std::invalid_argument("an rgb output is required");
-  const int cams = static_cast<int>(cameras_.size());
-  // body matrices of every env: slot 0 is the world frame, then the world's bodies
-  std::vector<int> base(n);
-  bodies_.clear();
+  std::vector<std::vector<int>> items(lanes());
   for (int i = 0; i < n; ++i) {
     const int slot = slots[i];
-    const Slot* s =
-        slot >= 0 && slot < static_cast<int>(slots_.size()) ? slots_[slot].get() : nullptr;
+    const Lane* lane = slot >= 0 ? lanes_[slot % lanes()].get() : nullptr;
+    const SceneSlot* s =
+        lane && slot < static_cast<int>(lane->slots.size()) ? lane->slots[slot].get() : nullptr;
     if (!s || s->bodies != envs[i]->world().num_bodies()) {
       throw std::invalid_argument("scene " + std::to_string(i) + " was not set for this env");
     }
-    base[i] = static_cast<int>(bodies_.size() / 12);
-    for (int b = 0; b <= s->bodies; ++b) {
-      const Isometry3d t =
-          b == 0 ? Isometry3d::Identity() : envs[i]->world().DynamicBodyPose(b - 1);
+    items[slot % lanes()].push_back(i);
+  }
+  // each lane writes only its own output positions
+  ParallelFor(lanes(), 1, [&](int64_t, int64_t b, int64_t e) {
+    for (int64_t k = b; k < e; ++k) {
+      if (!items[k].empty()) RenderLane(*lanes_[k], items[k], slots, envs, looks, out);
+    }
+  });
+}
+
+void SceneRenderer::RenderLane(Lane& lane, const std::vector<int>& items,
+                               const std::vector<int>& slots,
+                               const std::vector<const tasks::TaskEnv*>& envs,
+                               const std::vector<SceneLook>& looks, const RenderOutputs& out) {
+  const int n = static_cast<int>(items.size());
+  const int cams = static_cast<int>(cameras_.size());
+  // body matrices of the lane's envs: slot 0 is the world frame, then the world's bodies
+  std::vector<int> base(n);
+  lane.bodies.clear();
+  for (int k = 0; k < n; ++k) {
+    const tasks::TaskEnv& env = *envs[items[k]];
+    base[k] = static_cast<int>(lane.bodies.size() / 12);
+    for (int b = 0; b <= env.world().num_bodies(); ++b) {
+      const Isometry3d t = b == 0 ? Isometry3d::Identity() : env.world().DynamicBodyPose(b - 1);
       for (int r = 0; r < 3; ++r) {
-        for (int c = 0; c < 4; ++c) bodies_.push_back(static_cast<float>(t.matrix()(r, c)));
+        for (int c = 0; c < 4; ++c) lane.bodies.push_back(static_cast<float>(t.matrix()(r, c)));
       }
     }
   }
-  const CurrentContext current(*ctx_);
-  const GlApi& g = gl_->api;
+  const CurrentContext current(*lane.ctx);
+  const GlApi& g = *lane.api;
   const int tiles = n * cams;
   const size_t layer_bytes = static_cast<size_t>(height_) * width_ * 12;  // RGBA8 + R32I + D32F
-  static const bool batch_views = RasteriserThreads();
+  // Rasterising in this thread (a lane's own llvmpipe), views drawn one at a time into one
+  // framebuffer stay in cache and batching them only costs (about 12% measured).
+  const bool batch_views = lane.ctx->rasteriser_threads() > 0;
   const int per_pass =
       batch_views
           ? std::min<int>({tiles, kViewsPerPass,
@@ -477,15 +519,15 @@ void SceneRenderer::Render(const std::vector<int>& slots,
           ? std::clamp<int>(static_cast<int>(kMaxRoundBytes / (layer_bytes * per_pass)), 1, passes)
           : 1;
   // before the pattern texture is bound: making targets rebinds texture targets
-  EnsureTargets(per_round, per_pass);
-  EnsureBodyTable(bodies_.size());
-  g.UseProgram(gl_->program);
+  lane.EnsureTargets(per_round, per_pass, width_, height_);
+  lane.UploadBodies();
+  g.UseProgram(lane.program);
   g.ActiveTexture(GL_TEXTURE0);
-  g.BindTexture(GL_TEXTURE_BUFFER, gl_->body_texture);
-  g.Uniform1i(gl_->u_bodies, 0);
+  g.BindTexture(GL_TEXTURE_BUFFER, lane.body_texture);
+  g.Uniform1i(lane.u_bodies, 0);
   g.ActiveTexture(GL_TEXTURE1);
-  g.BindTexture(GL_TEXTURE_2D_ARRAY, gl_->patterns);
-  g.Uniform1i(gl_->u_patterns, 1);
+  g.BindTexture(GL_TEXTURE_2D_ARRAY, lane.patterns);
+  g.Uniform1i(lane.u_patterns, 1);
   const GLenum draw[2] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1};
   const size_t image = static_cast<size_t>(height_) * width_;
   const SceneLook default_look;
@@ -494,21 +536,22 @@ void SceneRenderer::Render(const std::vector<int>& slots,
   const GLint clear_seg[4] = {sim::World::kScenery, 0, 0, 0};
   g.Viewport(0, 0, width_, height_);
   g.PixelStorei(GL_PACK_ALIGNMENT, 1);
-  pixels_.resize(image * 4);
-  if (out.depth) depths_.resize(image);
+  lane.pixels.resize(image * 4);
+  if (out.depth) lane.depths.resize(image);
   std::vector<CameraView> views(tiles);
   // Every view at the origin of its own layer: an env's image is then the same bytes whatever
   // else is in the batch (a tile offset would change the rasterizer's rounding).
   for (int round = 0; round < passes; round += per_round) {
     const int round_end = std::min(passes, round + per_round);
     for (int pass = round; pass < round_end; ++pass) {
-      g.BindFramebuffer(GL_FRAMEBUFFER, gl_->targets[pass - round].fbo);
+      g.BindFramebuffer(GL_FRAMEBUFFER, lane.targets[pass - round].fbo);
       g.DrawBuffers(out.seg ? 2 : 1, draw);
       g.ClearBufferfv(GL_COLOR, 0, clear_color);
       if (out.seg) g.ClearBufferiv(GL_COLOR, 1, clear_seg);
       g.ClearBufferfv(GL_DEPTH, 0, &clear_depth);
       for (int t = pass * per_pass; t < std::min(tiles, (pass + 1) * per_pass); ++t) {
-        const int env = t / cams;
+        const int k = t / cams;
+        const int env = items[k];
         const Camera camera = cameras_[t % cams];
         const SceneLook& look = looks.empty() ? default_look : looks[env];
         CameraView& view = views[t];
@@ -521,39 +564,40 @@ void SceneRenderer::Render(const std::vector<int>& slots,
         }
         const Matrix4f vp = ViewProjection(view, static_cast<double>(width_) / height_);
         const Vector3f eye = view.pose.translation().cast<float>();
-        g.Uniform1i(gl_->u_layer, t % per_pass);
-        g.UniformMatrix4fv(gl_->u_view_proj, 1, GL_FALSE, vp.data());
-        g.Uniform3fv(gl_->u_cam_pos, 1, eye.data());
-        g.Uniform3fv(gl_->u_ambient, 1, look.ambient.data());
-        g.Uniform3fv(gl_->u_light_dir, 1, look.light_dir.data());
-        g.Uniform3fv(gl_->u_light_color, 1, look.light_color.data());
-        g.Uniform3i(gl_->u_backdrop, static_cast<int>(look.table), static_cast<int>(look.wall),
+        g.Uniform1i(lane.u_layer, t % per_pass);
+        g.UniformMatrix4fv(lane.u_view_proj, 1, GL_FALSE, vp.data());
+        g.Uniform3fv(lane.u_cam_pos, 1, eye.data());
+        g.Uniform3fv(lane.u_ambient, 1, look.ambient.data());
+        g.Uniform3fv(lane.u_light_dir, 1, look.light_dir.data());
+        g.Uniform3fv(lane.u_light_color, 1, look.light_color.data());
+        g.Uniform3i(lane.u_backdrop, static_cast<int>(look.table), static_cast<int>(look.wall),
                     static_cast<int>(look.floor));
-        g.Uniform3fv(gl_->u_table_color, 1, look.table_color.data());
-        g.Uniform3fv(gl_->u_wall_color, 1, look.wall_color.data());
-        g.Uniform3fv(gl_->u_floor_color, 1, look.floor_color.data());
-        g.Uniform1i(gl_->u_body_base, base[env]);
-        const Slot& slot = *slots_[slots[env]];
+        g.Uniform3fv(lane.u_table_color, 1, look.table_color.data());
+        g.Uniform3fv(lane.u_wall_color, 1, look.wall_color.data());
+        g.Uniform3fv(lane.u_floor_color, 1, look.floor_color.data());
+        g.Uniform1i(lane.u_body_base, base[k]);
+        const SceneSlot& slot = *lane.slots[slots[env]];
         g.BindVertexArray(slot.vao);
         g.DrawElements(GL_TRIANGLES, slot.indices, GL_UNSIGNED_INT, nullptr);
-        gl_->Check("draw");
+        lane.Check("draw");
       }
     }
     // read back layer by layer, flipping GL's bottom-up rows
-    g.BindFramebuffer(GL_FRAMEBUFFER, gl_->read_fbo);
+    g.BindFramebuffer(GL_FRAMEBUFFER, lane.read_fbo);
     for (int t = round * per_pass; t < std::min(tiles, round_end * per_pass); ++t) {
       const CameraView& view = views[t];
-      const Gl::Target& target = gl_->targets[t / per_pass - round];
+      const Lane::Target& target = lane.targets[t / per_pass - round];
       const int layer = t % per_pass;
       g.FramebufferTextureLayer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, target.color, 0, layer);
       g.FramebufferTextureLayer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT1, target.seg, 0, layer);
       g.FramebufferTextureLayer(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, target.depth, 0, layer);
       g.ReadBuffer(GL_COLOR_ATTACHMENT0);
-      g.ReadPixels(0, 0, width_, height_, GL_RGBA, GL_UNSIGNED_BYTE, pixels_.data());
+      g.ReadPixels(0, 0, width_, height_, GL_RGBA, GL_UNSIGNED_BYTE, lane.pixels.data());
       if (out.depth) {
-        g.ReadPixels(0, 0, width_, height_, GL_DEPTH_COMPONENT, GL_FLOAT, depths_.data());
+        g.ReadPixels(0, 0, width_, height_, GL_DEPTH_COMPONENT, GL_FLOAT, lane.depths.data());
       }
-      const size_t tile = static_cast<size_t>(t) * image;
+      // the view's tile of the outputs: env position items[k], camera t % cams
+      const size_t tile = static_cast<size_t>(items[t / cams]) * cams * image + (t % cams) * image;
       if (out.seg) {
         g.ReadBuffer(GL_COLOR_ATTACHMENT1);
         // rows land bottom-up in the output and are flipped in place below
@@ -564,11 +608,11 @@ void SceneRenderer::Render(const std::vector<int>& slots,
                            out.seg + tile + static_cast<size_t>(height_ - 1 - y) * width_);
         }
       }
-      gl_->Check("read-back");
+      lane.Check("read-back");
       for (int y = 0; y < height_; ++y) {
         const size_t src = static_cast<size_t>(height_ - 1 - y) * width_;
         const size_t dst = tile + static_cast<size_t>(y) * width_;
-        const uint8_t* p = pixels_.data() + 4 * src;
+        const uint8_t* p = lane.pixels.data() + 4 * src;
         uint8_t* q = out.rgb + 3 * dst;
         for (int x = 0; x < width_; ++x) {
           q[3 * x] = p[4 * x];
@@ -577,7 +621,7 @@ void SceneRenderer::Render(const std::vector<int>& slots,
         }
         if (out.depth) {
           for (int x = 0; x < width_; ++x) {
-            const double ndc = 2.0 * depths_[src + x] - 1.0;
+            const double ndc = 2.0 * lane.depths[src + x] - 1.0;
             out.depth[dst + x] = static_cast<float>(2 * view.near * kFar /
                                                     (kFar + view.near - ndc * (kFar - view.near)));
           }

@@ -1,7 +1,7 @@
 // Batched offscreen rendering of task scenes: one call draws every env's cameras (one indexed
 // draw per camera view, each into its own layer of a layered framebuffer; body poses from a matrix
 // table the vertex shader reads) and reads them into caller-owned arrays (num_envs, num_cams, H,
-// W, ...), rows top-down.
+// W, ...), rows top-down. The envs are split over render lanes that draw in parallel.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -48,16 +48,20 @@ struct SceneLook {
 };
 
 struct RenderOutputs {
-  uint8_t* rgb = nullptr;   // (num_envs, num_cams, H, W, 3)
-  float* depth = nullptr;   // (num_envs, num_cams, H, W) metres along the optical axis; optional
-  int32_t* seg = nullptr;   // (num_envs, num_cams, H, W) object index, -1 robot, -2 scenery; optional
+  uint8_t* rgb = nullptr;  // (num_envs, num_cams, H, W, 3)
+  float* depth = nullptr;  // (num_envs, num_cams, H, W) metres along the optical axis; optional
+  int32_t* seg =
+      nullptr;  // (num_envs, num_cams, H, W) object index, -1 robot, -2 scenery; optional
 };
 
 class SceneRenderer {
  public:
+  // lanes: render lanes (gl_context.h) the views are split over, rendered in parallel on the
+  // shared thread pool; 0 picks one per pool thread (at most GlContext::kMaxLanes). Lanes other
+  // than the first exist only where they are isolated; env slot s renders on lane s % lanes().
   // Throws std::invalid_argument on a bad size or camera list, std::runtime_error without GL.
   SceneRenderer(int height, int width, const std::vector<Camera>& cameras,
-                GlBackend backend = GlBackend::kAuto);
+                GlBackend backend = GlBackend::kAuto, int lanes = 0);
   ~SceneRenderer();
   SceneRenderer(const SceneRenderer&) = delete;
   SceneRenderer& operator=(const SceneRenderer&) = delete;
@@ -72,24 +76,19 @@ class SceneRenderer {
   int height() const { return height_; }
   int width() const { return width_; }
   const std::vector<Camera>& cameras() const { return cameras_; }
+  int lanes() const { return static_cast<int>(lanes_.size()); }
   std::string backend_name() const;
 
  private:
-  struct Slot;
-  // at least `count` layered render targets of at least `layers` layers each
-  void EnsureTargets(int count, int layers);
-  void DeleteTargets();
-  void EnsureBodyTable(size_t floats);
+  struct Lane;
+  // Renders output positions `items` (of Render's arguments) on one lane.
+  void RenderLane(Lane& lane, const std::vector<int>& items, const std::vector<int>& slots,
+                  const std::vector<const tasks::TaskEnv*>& envs,
+                  const std::vector<SceneLook>& looks, const RenderOutputs& out);
 
   int height_, width_;
   std::vector<Camera> cameras_;
-  std::unique_ptr<GlContext> ctx_;
-  struct Gl;
-  std::unique_ptr<Gl> gl_;
-  std::vector<std::unique_ptr<Slot>> slots_;
-  std::vector<float> bodies_;      // 3 x 4 row-major matrices of every slot's bodies
-  std::vector<uint8_t> pixels_;    // read-back staging
-  std::vector<float> depths_;
+  std::vector<std::unique_ptr<Lane>> lanes_;
 };
 
 }  // namespace hiroc::render

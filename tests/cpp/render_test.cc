@@ -1,12 +1,14 @@
 // The batched renderer and the env pool: images show the scene (segmentation finds the objects and
-// the fingers), a batch equals the same envs rendered alone, rendering is deterministic, and the
-// pool steps exactly as lone TaskEnvs do.
+// the fingers), a batch equals the same envs rendered alone, render lanes change no pixel,
+// rendering is deterministic, and the pool steps exactly as lone TaskEnvs do.
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <cstring>
 #include <set>
 #include <vector>
 
+#include "cpp/common/parallel.h"
 #include "cpp/render/scene_renderer.h"
 #include "cpp/vec/env_pool.h"
 
@@ -18,8 +20,7 @@ tasks::TaskSpec Task(tasks::Suite suite, int id) {
 }
 
 constexpr int kSize = 64;
-const std::vector<render::Camera> kCams = {render::Camera::kAgentview,
-                                           render::Camera::kEyeInHand};
+const std::vector<render::Camera> kCams = {render::Camera::kAgentview, render::Camera::kEyeInHand};
 
 TEST(SceneRendererTest, SegmentationFindsObjectsAndFingers) {
   tasks::TaskEnv env(Task(tasks::Suite::kSpatial, 0));
@@ -61,9 +62,41 @@ TEST(SceneRendererTest, BatchEqualsAloneAndRepeats) {
   EXPECT_EQ(both, again);
 }
 
+TEST(SceneRendererTest, LanesRenderInParallelWithTheSamePixels) {
+  const int threads = GetNumThreads();
+  SetNumThreads(3);  // lanes draw on pool workers too, not only on the thread that loaded them
+  std::vector<tasks::TaskEnv> envs;
+  for (int id = 0; id < 3; ++id) envs.emplace_back(Task(tasks::Suite::kLong, id));
+  std::vector<const tasks::TaskEnv*> ptrs;
+  for (int i = 0; i < 3; ++i) {
+    envs[i].Reset(envs[i].SampleInitState(i));
+    ptrs.push_back(&envs[i]);
+  }
+  const size_t per = 2 * kSize * kSize;
+  std::vector<std::vector<uint8_t>> rgb(2, std::vector<uint8_t>(3 * per * 3));
+  std::vector<std::vector<int32_t>> seg(2, std::vector<int32_t>(3 * per));
+  for (int lanes : {1, 3}) {
+    render::SceneRenderer r(kSize, kSize, kCams, render::GlBackend::kAuto, lanes);
+    // with LP_NUM_THREADS set, OSMesa is one shared copy: no lanes
+    if (!std::getenv("LP_NUM_THREADS")) {
+      EXPECT_EQ(lanes, r.lanes()) << r.backend_name();
+    }
+    for (int i = 0; i < 3; ++i) r.SetScene(i, envs[i]);
+    const int k = lanes == 1 ? 0 : 1;
+    for (int repeat = 0; repeat < 2; ++repeat) {
+      r.Render({0, 1, 2}, ptrs, {}, {rgb[k].data(), nullptr, seg[k].data()});
+    }
+  }
+  SetNumThreads(threads);
+  EXPECT_EQ(rgb[0], rgb[1]);
+  EXPECT_EQ(seg[0], seg[1]);
+}
+
 TEST(SceneRendererTest, RejectsBadSizesAndCameras) {
   EXPECT_THROW(render::SceneRenderer(0, 64, kCams), std::invalid_argument);
   EXPECT_THROW(render::SceneRenderer(64, 100000, kCams), std::invalid_argument);
+  EXPECT_THROW(render::SceneRenderer(64, 64, kCams, render::GlBackend::kAuto, -1),
+               std::invalid_argument);
   EXPECT_THROW(render::ParseCamera("birdseye"), std::invalid_argument);
   EXPECT_THROW(render::ParseGlBackend("vulkan"), std::invalid_argument);
 }
