@@ -17,8 +17,11 @@ void InitRender(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "HiRoC C++ core (private: use the hiroc package)";
-  m.def("get_num_threads", &hiroc::GetNumThreads);
-  m.def("set_num_threads", &hiroc::SetNumThreads, py::arg("n"));
+  m.def("get_num_threads", &hiroc::GetNumThreads,
+        "Threads of the C++ kernels and env pools (HIROC_NUM_THREADS, else the core count).");
+  m.def("set_num_threads", &hiroc::SetNumThreads, py::arg("n"),
+        "Sets the threads of the C++ kernels and env pools (clamped to 1..1024). A pool made "
+        "afterwards also renders on this many lanes, one private llvmpipe each (at most 8).");
   hiroc::InitTokenize(m);
   hiroc::InitRl(m);
   hiroc::InitTasks(m);

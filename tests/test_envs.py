@@ -2,6 +2,7 @@
 against single envs, seeding, threads, auto-reset, memory over long runs, bad input, the
 Gymnasium envs, the LIBERO-Plus perturbations, PNG/mp4 writing and depth."""
 
+import os
 import struct
 import subprocess
 import sys
@@ -199,6 +200,31 @@ def test_render_lanes_change_no_pixel(monkeypatch):
     for a, b in zip(*runs):
         for key in IMAGE_KEYS:
             assert np.array_equal(a[key], b[key]), key
+
+
+def test_render_lanes_survive_environment_changes():
+    # a lane's private libc keeps the environment array it was loaded with; setenv (os.environ)
+    # may reallocate and free that array, so a pool made after many changes must still start
+    script = textwrap.dedent(
+        """
+        import os
+        import hiroc
+        from hiroc.envs import EnvPool
+        hiroc.set_num_threads(2)
+        first = EnvPool("spatial", [0, 1], camera_size=32)
+        for k in range(2000):
+            os.environ[f"HIROC_TEST_VAR_{k}"] = "x" * 50
+        for k in range(0, 2000, 2):
+            del os.environ[f"HIROC_TEST_VAR_{k}"]
+        second = EnvPool("goal", [0, 1], camera_size=32)
+        obs, _ = second.reset(seed=0)
+        assert obs["agentview_image"].any()
+        print(second.gl_backend)
+        """
+    )
+    env = {k: v for k, v in os.environ.items() if k != "LP_NUM_THREADS"}
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
 
 
 def test_same_seed_same_trajectory():

@@ -3,6 +3,7 @@
 #include "cpp/render/gl_context.h"
 
 #include <dlfcn.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <array>
@@ -75,10 +76,11 @@ class OsmesaContext : public GlContext {
     make_current_ = Symbol<MakeCurrentFn>(lib_, "OSMesaMakeCurrent");
     destroy_ = Symbol<DestroyFn>(lib_, "OSMesaDestroyContext");
     get_proc_ = Symbol<GetProcFn>(lib_, "OSMesaGetProcAddress");
-    // A private copy brings its own libc, whose per-thread ctype tables are set up only on the
-    // thread that loaded it (glibc inits them in threads its own pthread_create starts); LLVM's
-    // shader compiler reads them, so every thread that renders sets them first.
-    if (isolated) ctype_init_ = Symbol<void (*)()>(lib_, "__ctype_init");
+    if (isolated) {
+      ctype_init_ = Symbol<void (*)()>(lib_, "__ctype_init");
+      copy_environ_ = Symbol<char***>(lib_, "environ");
+      EnterCopy();
+    }
     const int attribs[] = {kOsmesaFormat, kGlRgba, kOsmesaDepthBits, 0, kOsmesaStencilBits, 0,
                            kOsmesaProfile, kOsmesaCoreProfile, kOsmesaMajor, 3, kOsmesaMinor, 3,
                            0};
@@ -95,7 +97,7 @@ class OsmesaContext : public GlContext {
   }
   // rendering goes to our own framebuffer object; OSMesa only needs some buffer to be current
   void MakeCurrent() override {
-    if (ctype_init_) ctype_init_();
+    EnterCopy();
     if (!make_current_(ctx_, pixel_, kGlUnsignedByte, 1, 1)) {
       throw std::runtime_error("OSMesaMakeCurrent failed");
     }
@@ -117,7 +119,18 @@ class OsmesaContext : public GlContext {
   MakeCurrentFn make_current_ = nullptr;
   DestroyFn destroy_ = nullptr;
   GetProcFn get_proc_ = nullptr;
-  void (*ctype_init_)() = nullptr;  // the private copy's libc, see the constructor
+  // A private copy brings its own libc, which has to be brought up to date on entry:
+  // - its per-thread ctype tables are set up only on the thread that loaded it (glibc inits them
+  //   in the threads its own pthread_create starts), and LLVM's shader compiler reads them;
+  // - its `environ` is the array the process had at load time, which a later setenv (Python's
+  //   os.environ) may reallocate and free, and Mesa reads its variables as contexts are made.
+  void EnterCopy() {
+    if (!ctype_init_) return;
+    ctype_init_();
+    *copy_environ_ = environ;
+  }
+  void (*ctype_init_)() = nullptr;
+  char*** copy_environ_ = nullptr;
   unsigned char pixel_[4] = {};
   std::string name_;
 };
