@@ -203,22 +203,29 @@ def test_render_lanes_change_no_pixel(monkeypatch):
 
 
 def test_render_lanes_survive_environment_changes():
-    # a lane's private libc keeps the environment array it was loaded with; setenv (os.environ)
-    # may reallocate and free that array, so a pool made after many changes must still start
+    # a lane's private libc reads the environment through its own `environ`; setenv
+    # (os.environ) may reallocate and free the array it pointed at, so a pool made after many
+    # changes must still start, and the process must exit cleanly after more (Mesa reads
+    # variables in its exit-time destructors)
     script = textwrap.dedent(
         """
         import os
         import hiroc
         from hiroc.envs import EnvPool
+
+        def churn(tag):
+            for k in range(2000):
+                os.environ[f"HIROC_TEST_{tag}_{k}"] = "x" * 50
+            for k in range(0, 2000, 2):
+                del os.environ[f"HIROC_TEST_{tag}_{k}"]
+
         hiroc.set_num_threads(2)
         first = EnvPool("spatial", [0, 1], camera_size=32)
-        for k in range(2000):
-            os.environ[f"HIROC_TEST_VAR_{k}"] = "x" * 50
-        for k in range(0, 2000, 2):
-            del os.environ[f"HIROC_TEST_VAR_{k}"]
+        churn("A")
         second = EnvPool("goal", [0, 1], camera_size=32)
         obs, _ = second.reset(seed=0)
         assert obs["agentview_image"].any()
+        churn("B")
         print(second.gl_backend)
         """
     )

@@ -62,6 +62,26 @@ void* OpenOsmesa() {
   return lib;
 }
 
+// A deep copy of the process environment, remade when the live one has changed since the last
+// call (setenv swaps in new strings or a new array). Snapshots are never freed: a private libc
+// may still read an old one, up to its destructors at exit.
+char** EnvironmentSnapshot() {
+  static std::mutex mutex;
+  static std::vector<char*> seen;  // the live entries the current snapshot copies
+  static char** current = nullptr;
+  const std::lock_guard<std::mutex> lock(mutex);
+  size_t n = 0;
+  bool same = current != nullptr;
+  for (; environ && environ[n]; ++n) same = same && n < seen.size() && seen[n] == environ[n];
+  if (same && n == seen.size()) return current;
+  seen.assign(environ, environ + n);
+  auto* strings = new std::vector<std::string>(seen.begin(), seen.end());
+  current = new char*[n + 1];
+  for (size_t i = 0; i < n; ++i) current[i] = (*strings)[i].data();
+  current[n] = nullptr;
+  return current;
+}
+
 // ---- OSMesa (enums from GL/osmesa.h) ----
 constexpr int kOsmesaFormat = 0x22, kOsmesaDepthBits = 0x30, kOsmesaStencilBits = 0x31,
               kOsmesaProfile = 0x33, kOsmesaCoreProfile = 0x34, kOsmesaMajor = 0x36,
@@ -123,11 +143,12 @@ class OsmesaContext : public GlContext {
   // - its per-thread ctype tables are set up only on the thread that loaded it (glibc inits them
   //   in the threads its own pthread_create starts), and LLVM's shader compiler reads them;
   // - its `environ` is the array the process had at load time, which a later setenv (Python's
-  //   os.environ) may reallocate and free, and Mesa reads its variables as contexts are made.
+  //   os.environ) may reallocate and free; Mesa reads variables as contexts are made and in its
+  //   exit-time destructors, so the copy gets a snapshot that is never freed.
   void EnterCopy() {
     if (!ctype_init_) return;
     ctype_init_();
-    *copy_environ_ = environ;
+    *copy_environ_ = EnvironmentSnapshot();
   }
   void (*ctype_init_)() = nullptr;
   char*** copy_environ_ = nullptr;
