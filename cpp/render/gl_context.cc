@@ -306,7 +306,7 @@ std::unique_ptr<GlContext> MakeIsolatedOsmesa(int lane) {
 
 std::unique_ptr<GlContext> Make(GlBackend backend, int lane) {
   if (backend == GlBackend::kEgl) return std::make_unique<EglContext>();
-  if (lane >= 0 && !std::getenv("LP_NUM_THREADS")) {
+  if (!std::getenv("LP_NUM_THREADS")) {
     if (auto ctx = MakeIsolatedOsmesa(lane)) return ctx;
   }
   static void* shared = OpenOsmesa();
@@ -316,7 +316,7 @@ std::unique_ptr<GlContext> Make(GlBackend backend, int lane) {
 }  // namespace
 
 std::unique_ptr<GlContext> GlContext::Create(GlBackend backend, int lane) {
-  if (lane >= kMaxLanes) {
+  if (lane < 0 || lane >= kMaxLanes) {
     throw std::invalid_argument("render lane " + std::to_string(lane) + " out of range [0, " +
                                 std::to_string(kMaxLanes) + ")");
   }

@@ -37,10 +37,10 @@ class GlContext {
   // else tries OSMesa, then EGL. A missing library raises std::runtime_error saying which package
   // to install; asking for the other backend than the process already uses raises too (the two
   // share Mesa's GL dispatch and cannot be mixed).
-  // lane >= 0 asks for a context on render lane `lane` (at most kMaxLanes). It is isolated only
-  // with OSMesa, with LP_NUM_THREADS unset (set, it chooses llvmpipe's threading for the process)
-  // and when the private copy loads; otherwise it is an ordinary shared context.
-  static std::unique_ptr<GlContext> Create(GlBackend backend = GlBackend::kAuto, int lane = -1);
+  // `lane` in [0, kMaxLanes) names the render lane the context is for. It is isolated only with
+  // OSMesa, with LP_NUM_THREADS unset (set, it chooses llvmpipe's threading for the process) and
+  // when the private copy loads; otherwise it is an ordinary shared context.
+  static std::unique_ptr<GlContext> Create(GlBackend backend, int lane);
   static constexpr int kMaxLanes = 8;  // glibc has 16 link-map namespaces in all
 
  protected:
