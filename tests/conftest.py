@@ -1,3 +1,7 @@
+import faulthandler
+import os
+import sys
+
 import numpy as np
 import pytest
 
@@ -23,3 +27,19 @@ def micro_preset(tmp_path_factory):
     path = tmp_path_factory.mktemp("preset") / "micro.yaml"
     path.write_text(MICRO)
     return path
+
+
+def start_spawned_rank() -> None:
+    """First call in an mp.spawn worker: a fatal signal prints every thread's Python stack."""
+    faulthandler.enable(all_threads=True)
+
+
+def end_spawned_rank() -> None:
+    """Last call in an mp.spawn worker, once its results are saved: exit without interpreter
+    teardown. A CI run once saw a rank abort with 'terminate called without an active exception'
+    (torch's gloo and store threads; 85 local repeats did not reproduce it), and what a rank does
+    after its work is no part of these tests: `test_torchrun_two_ranks_runs_the_cli` checks a real
+    run's whole exit."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 import torch.multiprocessing as mp
+from conftest import end_spawned_rank, start_spawned_rank
 
 from hiroc.cli import main
 from hiroc.data import ExecutorDataset, generate, load_task_demos, planner_samples, task_path
@@ -282,6 +283,7 @@ def _ddp_worker(rank: int, world: int, port: int, executor_dir: str, out: str) -
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     torch.set_num_threads(1)
     if world > 1:
+        start_spawned_rank()
         dist.init_process_group("gloo", rank=rank, world_size=world)
     ex = load_executor(executor_dir)
     model = ex.model
@@ -304,6 +306,7 @@ def _ddp_worker(rank: int, world: int, port: int, executor_dir: str, out: str) -
         torch.save(flat, f"{out}/w{world}_r{rank}_s{step}.pt")
     if world > 1:
         dist.destroy_process_group()
+        end_spawned_rank()
 
 
 def _free_port() -> int:

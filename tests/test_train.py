@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from conftest import end_spawned_rank, start_spawned_rank
 
 from hiroc.cli import build_parser, main
 from hiroc.data import generate, load_task_demos, planner_samples, task_path
@@ -115,12 +116,14 @@ def _sft_rank(rank: int, world: int, port: int, demos: str, out: str) -> None:
 
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     torch.set_num_threads(1)
+    start_spawned_rank()
     dist.init_process_group("gloo", rank=rank, world_size=world)
     samples = planner_samples(load_task_demos(task_path(demos, "spatial", 0)), replan_every=2)
     cfg = PlannerSftConfig(model=PlannerConfig(d_model=32, n_layers=1, n_heads=2), steps=4)
     model, _, _ = train_planner(samples, cfg)
     torch.save(torch.cat([p.detach().flatten() for p in model.parameters()]), f"{out}/{rank}.pt")
     dist.destroy_process_group()
+    end_spawned_rank()
 
 
 @pytest.mark.slow
