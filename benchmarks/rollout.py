@@ -1,11 +1,12 @@
 """Rollout benchmark: env steps/s of planner-in-the-loop rollouts with the built-in executor, and
 where the time goes (env physics + rendering, planner, executor, the rest).
 
-    python benchmarks/rollout.py                    # 64 envs, the small preset's models, 128 px
-    python benchmarks/rollout.py --preset paper     # the largest built-in models
+    python benchmarks/rollout.py                    # 64 envs, the small preset (64 px)
+    python benchmarks/rollout.py --preset paper     # the largest built-in models (128 px)
     python benchmarks/rollout.py --quick            # 8 envs, 32 px, a smoke run
 
-The models have random weights (speed does not depend on them), sized by the preset. The
+The models have random weights (speed does not depend on them), sized by the preset; the camera
+size and the planner's replan interval are the preset's too, as `hiroc run` would use them. The
 reference, measured in the same run, is the bare env pool stepping the same envs with random
 actions and rendering where a rollout does (one step in eight); its steps/s over the rollout's
 is the price of the models in the loop. Target: the env and renderer take at most a third of
@@ -66,15 +67,21 @@ def main() -> int:
     p.add_argument("--preset", default="small", help="model sizes (default small)")
     p.add_argument("--suite", default="spatial")
     p.add_argument("--num-envs", type=int, default=64)
-    p.add_argument("--size", type=int, default=128, help="camera side (default 128)")
+    p.add_argument("--size", type=int, help="camera side (default: the preset's camera_size)")
     p.add_argument("--max-steps", type=int, default=120, help="env steps per episode")
     p.add_argument("--quick", action="store_true", help="8 envs, 32 px, 40 steps")
     args = p.parse_args()
     if args.quick:
         args.num_envs, args.size, args.max_steps = 8, 32, 40
+    if args.size is None:
+        args.size = load_preset(args.preset, "run").camera_size
     executor, planner = build(args.preset, args.size)
     cfg = RlConfig(
-        task_ids=[0], num_envs=args.num_envs, group_size=args.num_envs, max_steps=args.max_steps
+        task_ids=[0],
+        num_envs=args.num_envs,
+        group_size=args.num_envs,
+        max_steps=args.max_steps,
+        replan_every=load_preset(args.preset, "rl").replan_every,
     )
     worker = RolloutWorker(args.suite, executor, planner, cfg)
     worker.collect([0] * args.num_envs, [0] * args.num_envs, seed=0)  # warm-up
