@@ -9,4 +9,4 @@ cmake -S . -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release -DHIROC_BUILD_PYTHON=
   -DBUILD_TESTING=ON >/dev/null
 cmake --build "$build" --parallel
 ctest --test-dir "$build" --output-on-failure
-"$PYTHON" -m pytest "$@"
+"$PYTHON" -m pytest --durations=10 "$@"  # the ten slowest tests, for keeping the suite quick
