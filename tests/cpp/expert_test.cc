@@ -21,7 +21,7 @@ using tasks::TaskEnv;
 struct Episode {
   bool success = false;
   int steps = 0;
-  std::vector<int> labels;  // the expert's subgoal per step
+  std::vector<int> labels;                // the expert's subgoal per step
   std::vector<std::vector<double>> actions;
   std::vector<double> final_state;
 };
@@ -61,9 +61,9 @@ TEST_P(SolvesTask, FromThreeSampledInitStates) {
   for (uint64_t seed : {11u, 12u, 13u}) {
     const std::vector<double> init = env.SampleInitState(seed);
     const Episode ep = RunExpert(&env, init, ExpertConfig{});
-    EXPECT_TRUE(ep.success) << env.spec().name << " seed " << seed << ": not solved in " << ep.steps
-                            << " steps, stopped at subgoal " << env.subgoal_index() << " of "
-                            << num_subgoals << ", expert at "
+    EXPECT_TRUE(ep.success) << env.spec().name << " seed " << seed << ": not solved in "
+                            << ep.steps << " steps, stopped at subgoal " << env.subgoal_index()
+                            << " of " << num_subgoals << ", expert at "
                             << (ep.labels.empty() ? -1 : ep.labels.back());
     EXPECT_LE(ep.steps, env.spec().max_steps);
     solved += ep.success;
