@@ -449,6 +449,28 @@ def test_expert_approaches_again_after_a_grasp_that_holds_nothing(init_state):
     assert result.success, result
 
 
+@pytest.mark.parametrize("init_state", [4, 12, 34])
+def test_expert_pushes_a_drawer_out_to_its_limit_to_make_room(init_state):
+    # long 3: the bottom drawer starts 14-15 cm out (LIBERO's Open range); the bowl (Ø 0.107)
+    # fits between its front wall and the middle drawer's handle only at the 16 cm limit
+    world = World("long", 3)
+    expert = ScriptedExpert(world)
+    obs = world.reset(init_state=init_state)
+    bottom = world.fixture_joint_names.index("white_cabinet_1/bottom_level")
+    assert obs["fixture_qpos"][bottom] > -0.145
+    expert.reset()
+    out_most, place = 0.0, world.spec.subgoals.index("place the black bowl in the bottom drawer")
+    while True:
+        action, subgoal = expert.act()
+        obs, info = world.step(action)
+        if subgoal < place:
+            out_most = min(out_most, obs["fixture_qpos"][bottom])
+        if info.done:
+            break
+    assert out_most < -0.158
+    assert info.success, info
+
+
 def test_expert_noise_is_seeded():
     world = World("object", 1)
     a = run_expert_episode(world, ScriptedExpert(world, 0.2, seed=1), init_state=0)

@@ -34,6 +34,8 @@ constexpr double kStillMove = 0.002;
 constexpr double kStillTurn = 0.02;
 constexpr int kStillSteps = 15;
 constexpr int kGraspRetries = 2;  // approaches again after a lift that holds nothing
+// how clear of everything but its container an object set into a region must come down (m)
+constexpr double kPlaceClearance = 0.004;
 
 Matrix3d Frame(const Vector3d& x, const Vector3d& z) {
   Matrix3d r;
@@ -60,6 +62,7 @@ void ScriptedExpert::Reset() {
   subgoal_ = -1;
   steps_ = 0;
   still_steps_ = -1;
+  replan_ = false;
   failed_grasps_.clear();
 }
 
@@ -136,6 +139,37 @@ double ObbGap(const Obb& a, const Obb& b) {
   return gap;
 }
 
+// The shapes of object `o` as boxes (capsules and spheres by their bounds), but the parts
+// `skip(o, part)` names.
+template <typename Skip>
+void AddObjectBoxes(const sim::World& w, int o, const Skip& skip, std::vector<Obb>* boxes) {
+  const sim::ObjectInstance& inst = w.object(o);
+  for (size_t part = 0; part < inst.model->parts.size(); ++part) {
+    if (skip(o, static_cast<int>(part))) continue;
+    const Isometry3d pose = w.PartPose(o, static_cast<int>(part));
+    for (const sim::Shape& s : inst.model->parts[part].shapes) {
+      Obb box{pose * s.pos, pose.linear() * s.rot.toRotationMatrix(), s.size};
+      if (s.type == sim::ShapeType::kCapsule)
+        box.h = {s.size.x(), s.size.x(), s.size.x() + s.size.y()};
+      if (s.type == sim::ShapeType::kSphere) box.h = Vector3d::Constant(s.size.x());
+      boxes->push_back(box);
+    }
+  }
+}
+
+// Every object's boxes but the parts `skip(object, part)` names.
+template <typename Skip>
+std::vector<Obb> SceneBoxes(const sim::World& w, const Skip& skip) {
+  std::vector<Obb> boxes;
+  for (int o = 0; o < w.num_objects(); ++o) AddObjectBoxes(w, o, skip, &boxes);
+  return boxes;
+}
+
+// The scene without object `ignore`.
+std::vector<Obb> SceneWithout(const sim::World& w, int ignore) {
+  return SceneBoxes(w, [ignore](int o, int) { return o == ignore; });
+}
+
 // The gripper as boxes in the grip-site frame (x: closing axis, z: toward the fingertips): the
 // open fingers, the hand, and the flange and wrist above it.
 // The fingers' half span along x is the caller's: 0.06 open, less when closed on something.
@@ -144,44 +178,52 @@ constexpr struct {
 } kGripperBoxes[] = {
     {-0.0175, 0.0, 0.012, 0.0215}, {-0.067, 0.105, 0.035, 0.028}, {-0.16, 0.05, 0.05, 0.065}};
 
-}  // namespace
-
-double ScriptedExpert::GripperClearance(const Vector3d& grip, const Matrix3d& rot,
-                                        const Vector3d& from, int ignore,
-                                        double finger_span) const {
-  // the least gap between the gripper boxes and any shape of the other objects, at five poses
-  // along the straight approach from `from` to `grip`
-  const sim::World& w = env_->world();
-  std::vector<Obb> shapes;
-  for (int o = 0; o < w.num_objects(); ++o) {
-    if (o == ignore) continue;
-    const sim::ObjectInstance& inst = w.object(o);
-    for (size_t part = 0; part < inst.model->parts.size(); ++part) {
-      const Isometry3d pose = w.PartPose(o, static_cast<int>(part));
-      for (const sim::Shape& s : inst.model->parts[part].shapes) {
-        Obb box{pose * s.pos, pose.linear() * s.rot.toRotationMatrix(), s.size};
-        if (s.type == sim::ShapeType::kCapsule)
-          box.h = {s.size.x(), s.size.x(), s.size.x() + s.size.y()};
-        if (s.type == sim::ShapeType::kSphere) box.h = Vector3d::Constant(s.size.x());
-        shapes.push_back(box);
-      }
+// Least gap between the boxes `held` and those of `scene` as `held` moves in a straight line from
+// `from` to `to` (shifts from where it is), checked every 2 cm or less; negative when they would
+// collide.
+double SweptClearance(const std::vector<Obb>& scene, const std::vector<Obb>& held,
+                      const Vector3d& from, const Vector3d& to) {
+  const int n = std::max(1, static_cast<int>(std::ceil((to - from).norm() / 0.02)));
+  double clear = std::numeric_limits<double>::infinity();
+  for (int k = 0; k <= n; ++k) {
+    const Vector3d at = from + (to - from) * (static_cast<double>(k) / n);
+    for (Obb b : held) {
+      b.c += at;
+      for (const Obb& s : scene) clear = std::min(clear, ObbGap(b, s));
     }
   }
+  return clear;
+}
+
+// Where the lift after a grasp with `rot` first backs the hand out: along its axis (further
+// for a tilted grasp), then it rises.
+Vector3d LiftBackOut(const Matrix3d& rot) {
+  const bool tilted = rot.col(2).z() > -0.99;
+  return -(tilted ? 1.5 : 1.0) * kPreGrasp * rot.col(2);
+}
+
+// Least gap between the gripper (posed at `grip` with `rot`, fingers spanning ±finger_span along
+// the closing axis) and the boxes of `scene` or the table at `table_z`, at five poses along the
+// straight approach from `from`; negative when they would collide.
+double GripperClearance(const std::vector<Obb>& scene, double table_z, const Vector3d& grip,
+                        const Matrix3d& rot, const Vector3d& from, double finger_span) {
   double clear = std::numeric_limits<double>::infinity();
   for (int k = 0; k <= 4; ++k) {
     const Vector3d at = from + (grip - from) * (k / 4.0);
     for (const auto& g : kGripperBoxes) {
       const Obb box{
           at + rot * Vector3d(0, 0, g.cz), rot, {g.hx > 0 ? g.hx : finger_span, g.hy, g.hz}};
-      for (const Obb& s : shapes) clear = std::min(clear, ObbGap(box, s));
+      for (const Obb& s : scene) clear = std::min(clear, ObbGap(box, s));
       // and the table (or floor) under everything
       const double lowest =
           box.c.z() - (box.r.transpose() * Vector3d::UnitZ()).cwiseAbs().dot(box.h);
-      clear = std::min(clear, lowest - env_->table_z() + 0.005);
+      clear = std::min(clear, lowest - table_z + 0.005);
     }
   }
   return clear;
 }
+
+}  // namespace
 
 Vector3d ScriptedExpert::Entry(const std::string& target) const {
   // a region under a roof (the microwave's cavity) is entered sideways through its open front
@@ -205,8 +247,9 @@ Vector3d ScriptedExpert::Inserted(const tasks::Subgoal& place, const Vector3d& o
   return grip;
 }
 
-void ScriptedExpert::TargetSurface(const tasks::Subgoal& g, Vector3d* center,
-                                   double* surface) const {
+void ScriptedExpert::TargetSurface(const tasks::Subgoal& g, Vector3d* center, double* surface,
+                                   bool* covered) const {
+  if (covered) *covered = false;
   const sim::World& w = env_->world();
   const int target = w.FindObject(g.target);
   if (target >= 0) {
@@ -247,6 +290,36 @@ void ScriptedExpert::TargetSurface(const tasks::Subgoal& g, Vector3d* center,
   }
   *surface =
       in ? pose.translation().z() - site.half.z() + 0.005 : pose.translation().z() + site.half.z();
+  // into a region partly covered from above (a drawer under the one over it), not entered
+  // sideways: the clearest spot on a 1 cm grid when the centre is covered
+  if (!in || count > 1 || Entry(g.target).squaredNorm() > 0) return;
+  const int object = env_->ObjectIndex(g.object);
+  const std::vector<Obb> scene = SceneWithout(w, object);
+  std::vector<Obb> held;
+  AddObjectBoxes(w, object, [](int, int) { return false; }, &held);
+  const Vector3d now = w.ObjectPose(object).translation();
+  const double lift = w.object(object).model->bottom_z;
+  auto clearance = [&](const std::vector<Obb>& boxes, const Vector3d& c) {
+    const Vector3d shift = Vector3d(c.x(), c.y(), *surface + 0.015 - lift) - now;
+    return SweptClearance(boxes, held, shift + Vector3d(0, 0, 0.2), shift);
+  };
+  // covered: something other than the container's own walls is in the way at the centre
+  const std::vector<Obb> others = SceneBoxes(
+      w, [&](int o, int p) { return o == object || (o == site.object && p == site.part); });
+  if (clearance(others, *center) >= kPlaceClearance) return;
+  if (covered) *covered = true;
+  double best = clearance(scene, *center);
+  const Vector3d middle = *center;
+  for (double x = 0.01 - site.half.x(); x < site.half.x() - 0.005; x += 0.01) {
+    for (double y = 0.01 - site.half.y(); y < site.half.y() - 0.005; y += 0.01) {
+      const Vector3d c = middle + pose.linear() * Vector3d(x, y, 0);
+      const double clear = clearance(scene, c);
+      if (clear > best + 1e-4) {
+        best = clear;
+        *center = c;
+      }
+    }
+  }
 }
 
 // ---- subgoal primitives ----
@@ -271,16 +344,18 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
       place = &later;
     }
   }
+  if (place && MakeRoom(*place)) return;
   // where the grip site will be when the object is set down, for a grasp at `p`
-  // (into a container the object is dropped from above the rim: nothing to check there)
   Vector3d place_center = Vector3d::Zero();
   double place_surface = 0;
-  bool place_on = false;
+  // (into an open container the object is let go above the floor from over the rim: nothing
+  // to check there, unless the region is covered from above)
+  bool check_place = false;
   if (place) {
-    TargetSurface(*place, &place_center, &place_surface);
+    TargetSurface(*place, &place_center, &place_surface, &check_place);
     for (const tasks::Predicate& q : env_->spec().problem.goal) {
       if (q.args.size() == 2 && q.args[0] == place->object && q.args[1] == place->target) {
-        place_on = q.op == "on";
+        check_place = check_place || q.op == "on";
       }
     }
   }
@@ -291,6 +366,13 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
                     place_surface + 0.015 + (p.z() - bottom));
   };
   const Matrix3d now = w.EefRot();
+  const std::vector<Obb> scene = SceneWithout(w, object);
+  std::vector<Obb> held, near;  // the object, and what is within 0.4 m of it
+  AddObjectBoxes(w, object, [](int, int) { return false; }, &held);
+  for (const Obb& b : scene) {
+    if ((b.c - pose.translation()).norm() < 0.4 + b.h.norm()) near.push_back(b);
+  }
+  const double table_z = env_->table_z();
   double best = std::numeric_limits<double>::infinity();
   Vector3d point = pose.translation();
   Matrix3d rot = now;
@@ -315,16 +397,17 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
         const Vector3d about = lean <= 4 ? Vector3d::UnitY() : Vector3d::UnitX();
         const Matrix3d r = level * AngleAxisd(tilt, about).toRotationMatrix();
         const Vector3d pre = p - kPreGrasp * r.col(2);
-        double clear = GripperClearance(p, r, pre, object, 0.06);
+        double clear = GripperClearance(scene, table_z, p, r, pre, 0.06);
         const double closed = 0.5 * gr.width / std::cos(t) + 0.011;
-        if (place_on && entry.squaredNorm() == 0) {  // and where it will set the object down
+        if (check_place && entry.squaredNorm() == 0) {  // and where it will set the object down
           const Vector3d down = place_grip(p);
-          clear = std::min(clear,
-                           GripperClearance(down, r, down + Vector3d(0, 0, 0.1), object, closed));
+          clear = std::min(
+              clear, GripperClearance(scene, table_z, down, r, down + Vector3d(0, 0, 0.1), closed));
         }
         if (entry.squaredNorm() > 0) {  // the hand stays outside the opening it pushes into
           const Vector3d in = Inserted(*place, pose.translation() - p, p.z() - bottom, kMinInsert);
-          clear = std::min(clear, GripperClearance(in, r, in - 0.15 * entry, object, closed));
+          clear =
+              std::min(clear, GripperClearance(scene, table_z, in, r, in - 0.15 * entry, closed));
         }
         double cost = Angle(r, now) * 0.3 + 1.5 * std::abs(tilt) +
                       (p - w.EefPos()).head<2>().norm() + 50 * std::max(0.0, 0.015 - clear) +
@@ -332,6 +415,15 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
         for (const auto& [fp, fr] : failed_grasps_) {
           if ((fp - p).norm() < 0.02 && Angle(fr, r) < 0.3) cost += 10;
         }
+        if (cost >= best) continue;
+        // and the object on its way out: backed out with the hand, then up (the first
+        // centimetre left out, where it leaves what it stands on)
+        const Vector3d back = LiftBackOut(r);
+        const double lifted =
+            std::min(SweptClearance(near, held, 0.01 * back.normalized(), back),
+                     SweptClearance(near, held, back, back + Vector3d(0, 0, 0.1)));
+        cost +=
+            50 * (std::max(0.0, 0.015 - std::min(clear, lifted)) - std::max(0.0, 0.015 - clear));
         if (cost >= best) continue;
         const bool ok = Reachable(p, r) && Reachable(pre, r);
         const double total = cost + (ok ? 0 : 100);
@@ -362,12 +454,47 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   queue_.back().speed = 0.6;
 }
 
+bool ScriptedExpert::MakeRoom(const tasks::Subgoal& place) {
+  // a drawer not out to its limit leaves too little room in front of the drawer above (LIBERO's
+  // init states open them 0.14-0.16): push it out by its front wall's inside, fingers closed
+  const sim::World& w = env_->world();
+  if (w.FindObject(place.target) >= 0) return false;
+  const tasks::SiteRef& site = env_->Site(place.target);
+  if (site.object < 0) return false;
+  const sim::ObjectInstance& inst = w.object(site.object);
+  for (size_t k = 0; k < inst.model->joints.size(); ++k) {
+    const sim::JointDef& j = inst.model->joints[k];
+    if (j.part != site.part || j.type != sim::JointType::kSlide) continue;
+    const double q = w.JointPosition(site.object, static_cast<int>(k));
+    if (q - j.lower < 0.005 || q > j.open_below) return false;
+    const Isometry3d pose = env_->SitePose(site);
+    const Vector3d out = -(inst.base_pose.linear() * j.axis);
+    const Vector3d bar = inst.base_pose.linear() * Vector3d::UnitX();
+    // 2 cm inside the front wall, fingertips 2.5 cm over the floor
+    const Vector3d at =
+        pose.translation() + (site.half.y() - 0.02) * out + Vector3d(0, 0, 0.025 - site.half.z());
+    const Matrix3d rot = TopDown(bar, w.EefRot());
+    const double travel = std::max(w.EefPos().z(), at.z() + 0.15);
+    Add(Vector3d(w.EefPos().x(), w.EefPos().y(), travel), w.EefRot(), 1, 0.03, 25);
+    Add(Vector3d(at.x(), at.y(), travel), rot, 1, 0.015);
+    Add(at, rot, 1, 0.008, 40);
+    queue_.back().speed = 0.5;
+    // past the limit, which stops the drawer (and then the hand: the waypoint is given up)
+    Add(at + (q - j.lower + 0.02) * out, rot, 1, 0.002, 40);
+    queue_.back().speed = 0.4;
+    Add(at + (q - j.lower) * out + Vector3d(0, 0, 0.15), rot, -1, 0.02, 30);
+    replan_ = true;
+    return true;
+  }
+  return false;
+}
+
 void ScriptedExpert::PlanLift() {
   const sim::World& w = env_->world();
   Close(w.EefPos(), w.EefRot());
   // back out the way the gripper came in (straight up for a vertical grasp), then rise
   const bool tilted = w.EefRot().col(2).z() > -0.99;
-  const Vector3d back = w.EefPos() - (tilted ? 1.5 : 1.0) * kPreGrasp * w.EefRot().col(2);
+  const Vector3d back = w.EefPos() + LiftBackOut(w.EefRot());
   const double z = std::max(back.z() + 0.04, env_->table_z() + kCarryHeight);
   if (tilted) Add(back, w.EefRot(), 1, 0.015, 30);
   Add(Vector3d(back.x(), back.y(), z), w.EefRot(), 1, 0.02, 40);
@@ -417,12 +544,14 @@ void ScriptedExpert::PlanPlace(const tasks::Subgoal& g) {
   const Vector3d entry = Entry(g.target);
   if (entry.squaredNorm() > 0) {
     // slide in as deep as the hand stays outside the opening, set down, back out
+    const std::vector<Obb> scene = SceneWithout(w, object);
     const double lift = w.EefPos().z() - bottom;
     const double half = env_->Site(g.target).half.y();
     Vector3d in = Inserted(g, offset, lift, kMinInsert);
     for (double depth = half - kBackMargin; depth > kMinInsert; depth -= kInsertStep) {
       const Vector3d p = Inserted(g, offset, lift, depth);
-      if (GripperClearance(p, w.EefRot(), p - 0.15 * entry, object, held_span_) > kHandClearance) {
+      if (GripperClearance(scene, env_->table_z(), p, w.EefRot(), p - 0.15 * entry, held_span_) >
+          kHandClearance) {
         in = p;
         break;
       }
@@ -501,33 +630,86 @@ void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
   const bool approach = g.kind == SubgoalKind::kApproach;
 
   if (j.type == sim::JointType::kSlide) {
-    // drawers open toward -axis: grasp the bar horizontally (fingers pinch it top and bottom)
+    // drawers open toward -axis. The hand faces the handle block level, or pitched down as far
+    // as 45° where its long side would meet the table, the drawer above or what stands in front
+    // (`clearance(dir, rot)`). Pinching, the fingers close across the block; pushing, closed,
+    // they may also lie along it.
     const Vector3d out = -(inst.base_pose.linear() * j.axis);
+    const Vector3d bar = inst.base_pose.linear() * Vector3d::UnitX();
+    const double table_z = env_->table_z();
+    auto facing = [&](bool push, auto clearance) {
+      std::pair<Vector3d, Matrix3d> best_pose{-out, now};
+      double best = -std::numeric_limits<double>::infinity();
+      for (double pitch : {0.0, 15.0, 30.0, 45.0}) {
+        const double a = pitch * M_PI / 180;
+        const Vector3d dir = std::cos(a) * -out - std::sin(a) * Vector3d::UnitZ();
+        for (const Vector3d& closing : {Vector3d(dir.cross(bar)), bar}) {
+          if (!push && closing == bar) continue;
+          Matrix3d r = Frame(closing, dir);
+          const Matrix3d flipped = Frame(-closing, dir);
+          if (Angle(flipped, now) < Angle(r, now)) r = flipped;
+          const double clear = clearance(dir, r);
+          if (clear > best) {
+            best = clear;
+            best_pose = {dir, r};
+          }
+        }
+        if (best > kHandClearance) break;
+      }
+      return best_pose;
+    };
     if (g.kind == SubgoalKind::kClose) {
-      const Matrix3d rot = TopDown(out.cross(Vector3d::UnitZ()), now);
+      // push the block's front face with the closed fingertips (4 mm past the grip site) from
+      // 4 cm in front of it to 8 mm past closed, where the joint's limit stops it; `at` puts the
+      // fingertips `ahead` of where the face is when the drawer is closed
       const double q = w.JointPosition(object, joint);
-      const Vector3d start = h + 0.035 * out, closed = h + out * q + 0.005 * out;
-      Add(Vector3d(start.x(), start.y(), h.z() + 0.15), rot, 1, 0.015);
-      Add(Vector3d(start.x(), start.y(), h.z() + 0.005), rot, 1, 0.008, 40);
-      Add(Vector3d(closed.x(), closed.y(), h.z() + 0.005), rot, 1, 0.008, 80);
+      const double face = handle ? handle->half.y() : 0.0;  // the block's front, out from h
+      auto at = [&](double ahead, const Vector3d& dir) {
+        return Vector3d(h + (q + face + ahead) * out - 0.004 * dir);
+      };
+      // the hand comes down onto the start in the scene as it is; at the end, the drawer and what
+      // rides in it have gone in with it
+      const Isometry3d drawer = w.PartPose(object, j.part);
+      auto rides = [&](int o) {
+        const Vector3d p = drawer.inverse() * w.ObjectPose(o).translation();
+        for (const sim::Site& site : inst.model->sites) {
+          if (site.part == j.part && ((p - site.center).cwiseAbs() - site.half).maxCoeff() < 0.01) {
+            return true;
+          }
+        }
+        return false;
+      };
+      const std::vector<Obb> scene = SceneBoxes(w, [&](int o, int p) {
+        return (o == object && p == j.part) || (!w.object(o).model->fixture && rides(o));
+      });
+      const Vector3d up(0, 0, 0.15);
+      auto clearance = [&](const Vector3d& dir, const Matrix3d& r) {
+        const Vector3d start = at(0.04 - q, dir), closed = at(-0.008, dir);
+        return std::min(GripperClearance(scene, table_z, start, r, start + up, 0.0),
+                        GripperClearance(scene, table_z, closed, r, closed + 0.03 * out, 0.0));
+      };
+      const auto [dir, rot] = facing(true, clearance);
+      const Vector3d start = at(0.04 - q, dir), closed = at(-0.008, dir);
+      Add(start + up, rot, 1, 0.015);
+      Add(start, rot, 1, 0.008, 40);
+      Add(closed, rot, 1, 0.008, 80);
       queue_.back().speed = 0.6;
-      Add(Vector3d(closed.x(), closed.y(), h.z() + 0.15) + 0.05 * out, rot, -1, 0.02, 30);
+      Add(closed + 0.08 * out + up, rot, -1, 0.02, 30);
       return;
     }
-    // pinch the bar from the front, pitched 45° down so the hand's long side clears the table
-    // and whatever stands in front of the cabinet
-    const Vector3d in = (-out - Vector3d::UnitZ()).normalized();
-    const Vector3d bar = inst.base_pose.linear() * Vector3d::UnitX();
-    Matrix3d rot = Frame(in.cross(bar), in);
-    const Matrix3d flipped = Frame(-in.cross(bar), in);
-    if (Angle(flipped, now) < Angle(rot, now)) rot = flipped;
     if (approach) {
+      // pinch the handle block top and bottom
+      const std::vector<Obb> scene =
+          SceneBoxes(w, [&](int o, int p) { return o == object && p == j.part; });
+      const auto [in, rot] = facing(false, [&](const Vector3d& dir, const Matrix3d& r) {
+        return GripperClearance(scene, table_z, h, r, h - 0.12 * dir, 0.0);
+      });
       Add(h - 0.12 * in, rot, -1, 0.015);
       Add(h + 0.002 * in, rot, -1, 0.005, 50);
       queue_.back().speed = 0.5;
       return;
     }
-    Close(w.EefPos(), rot);
+    Close(w.EefPos(), w.EefRot());
     // pull straight along the slide, holding the orientation the hand has on the handle
     Add(w.EefPos() + 0.17 * out, w.EefRot(), 1, 0.01, 80);
     queue_.back().speed = 0.4;
@@ -614,6 +796,13 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
   const sim::World& w = env_->world();
   const int num = static_cast<int>(env_->spec().subgoals.size());
   while (queue_.empty()) {
+    if (replan_) {  // room is made for the placement: now the subgoal itself
+      replan_ = false;
+      steps_ = 0;
+      still_steps_ = -1;
+      Plan(subgoal_);
+      continue;
+    }
     if (subgoal_ + 1 >= num) {
       for (int i = 0; i < 6; ++i) action[i] = 0;
       action[6] = -1;

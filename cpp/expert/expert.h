@@ -43,6 +43,9 @@ class ScriptedExpert {
 
   void Plan(int index);
   void PlanApproach(const tasks::Subgoal& g);
+  // Queues the moves that make room for `place` first (a drawer pushed out to its limit) and has
+  // the current subgoal planned again after them; false when there is room.
+  bool MakeRoom(const tasks::Subgoal& place);
   void PlanArticulation(const tasks::Subgoal& g);
   void PlanLift();
   void PlanMoveTo(const tasks::Subgoal& g);
@@ -55,13 +58,10 @@ class ScriptedExpert {
   // The grasp frame for a horizontal closing axis, rotated as little as possible from `from`.
   Eigen::Matrix3d TopDown(Eigen::Vector3d closing, const Eigen::Matrix3d& from) const;
   bool Reachable(const Eigen::Vector3d& pos, const Eigen::Matrix3d& rot) const;
-  // Least gap between the gripper (posed at `grip` with `rot`, fingers spanning ±finger_span
-  // along the closing axis) and the other objects' shapes along the straight approach from
-  // `from`; negative when they would collide.
-  double GripperClearance(const Eigen::Vector3d& grip, const Eigen::Matrix3d& rot,
-                          const Eigen::Vector3d& from, int ignore, double finger_span) const;
-  // Where the held object's bottom must go for the target (object, site) and the target centre.
-  void TargetSurface(const tasks::Subgoal& g, Eigen::Vector3d* center, double* surface) const;
+  // Where the held object's bottom must go for the target (object, site) and the target centre;
+  // into a region partly covered from above (`covered` set), the clearest spot to come down on.
+  void TargetSurface(const tasks::Subgoal& g, Eigen::Vector3d* center, double* surface,
+                     bool* covered = nullptr) const;
   // Unit direction an object enters `target` along (zero: from above).
   Eigen::Vector3d Entry(const std::string& target) const;
   // For a sideways insertion: the grip position that sets the held object (its origin at
@@ -85,6 +85,8 @@ class ScriptedExpert {
   // grasps that closed on nothing this episode (grip point, hand frame): the retry avoids them
   std::vector<std::pair<Eigen::Vector3d, Eigen::Matrix3d>> failed_grasps_;
   std::pair<Eigen::Vector3d, Eigen::Matrix3d> last_grasp_;
+  // plan the current subgoal again once the queue is done (MakeRoom's moves came first)
+  bool replan_ = false;
 };
 
 }  // namespace hiroc::expert

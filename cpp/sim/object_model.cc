@@ -537,7 +537,7 @@ ObjectModel Cabinet(const std::string& category, Appearance carcass_look, Appear
   // Carcass: top plate x -0.123..+0.131, y -0.079..+0.112; 10 mm side walls around a 0.221-wide
   // slot centred at x 0.004; shelves at z 0.005-0.010, 0.078-0.080, 0.148-0.151; top plate
   // 0.220-0.223. Drawers (0.219 wide, cavity 0.206 x 0.152 x 0.057 over an 8 mm floor) slide out
-  // toward -y; each handle bar is 0.089 x 0.012 x 0.016, standing off the front at y -0.131..-0.119.
+  // toward -y; each handle is a 0.089 x 0.015 x 0.016 block on the front at y -0.109..-0.094.
   ObjectModel m;
   m.category = category;
   m.fixture = true;
@@ -576,14 +576,9 @@ ObjectModel Cabinet(const std::string& category, Appearance carcass_look, Appear
       AddSpan(&d, {cx + std::min(s * inner_hx, s * hx), cav0, l.floor_top},
               {cx + std::max(s * inner_hx, s * hx), cav1, l.wall_top});             // sides
     }
-    // LIBERO's handle is a solid block on the front; ours is the bar it stands for, on two posts
-    // 25 mm proud of the front, so fingers can close around it
-    const Vector3d handle_c(cx, front - 0.031, l.handle_z), handle_h(0.0445, 0.006, 0.008);
+    // LIBERO's handle: a solid block on the front, 15 mm proud
+    const Vector3d handle_c(cx, front - 0.0075, l.handle_z), handle_h(0.0445, 0.0075, 0.008);
     AddBox(&d, handle_h, handle_c);
-    for (double s : {-1.0, 1.0}) {
-      AddSpan(&d, {cx + s * 0.0395 - 0.005, front - 0.025, l.handle_z - 0.008},
-              {cx + s * 0.0395 + 0.005, front, l.handle_z + 0.008});
-    }
     m.parts.push_back(std::move(d));
     const std::string level = l.name;
     const std::string region = level.substr(0, level.find('_')) + "_region";

@@ -95,7 +95,9 @@ INSTANTIATE_TEST_SUITE_P(Libero, SolvesTask,
                                          std::make_tuple(Suite::kGoal, 0),
                                          std::make_tuple(Suite::kGoal, 7),
                                          // a sideways insertion through the microwave door
-                                         std::make_tuple(Suite::kLong, 9)),
+                                         std::make_tuple(Suite::kLong, 9),
+                                         // a drawer pushed out, filled and pushed shut
+                                         std::make_tuple(Suite::kLong, 3)),
                          [](const testing::TestParamInfo<SolvesTask::ParamType>& info) {
                            return tasks::SuiteName(std::get<0>(info.param)) + "_" +
                                   std::to_string(std::get<1>(info.param));

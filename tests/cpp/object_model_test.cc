@@ -51,8 +51,8 @@ const std::map<std::string, Expected>& Table() {
       {"desk_caddy", {0.151, 0.434, 0.168, 0.001, 0.168}},
       {"wine_rack", {0.269, 0.254, 0.330, -0.002, 0.328}},
       // y: LIBERO's flush handle blocks (0.221) become bars 25 mm proud of the drawer fronts
-      {"wooden_cabinet", {0.255, 0.249, 0.218, 0.005, 0.223}},
-      {"white_cabinet", {0.255, 0.249, 0.218, 0.005, 0.223}},
+      {"wooden_cabinet", {0.255, 0.221, 0.218, 0.005, 0.223}},
+      {"white_cabinet", {0.255, 0.221, 0.218, 0.005, 0.223}},
       {"flat_stove", {0.297, 0.190, 0.070, -0.020, 0.050}},
       {"microwave", {0.345, 0.263, 0.189, 0.000, 0.189}},
   };
