@@ -79,7 +79,6 @@ def main() -> int:
         args.size = load_preset(args.preset, "run").camera_size
     executor, planner = build(args.preset, args.size)
     cfg = RlConfig(
-        task_ids=[0],
         num_envs=args.num_envs,
         group_size=args.num_envs,
         max_steps=args.max_steps,

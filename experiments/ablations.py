@@ -34,7 +34,7 @@ def start_eval(run, cfg, folder: Path, planner) -> dict:
     path = run.out / "ablations" / f"start_{folder.name}{'_planner' if planner else ''}.json"
     if not path.exists():
         res = evaluate_policy(
-            run.suite, load_executor(folder), planner, cfg, cfg.task_ids, cfg.eval_trials
+            run.suite, load_executor(folder), planner, cfg, run.run.task_ids, cfg.eval_trials
         )
         completion = sum(t["subgoal_completion"] for t in res["tasks"]) / len(res["tasks"])
         atomic_write_json(
@@ -66,7 +66,9 @@ def run_variant(run, variant: str, epochs: int, eval_every: int) -> list[dict]:
     if epochs == 0:  # the starting point alone
         return [first]
     out = run.out / "ablations" / variant
-    history = train_rl(run.suite, load_executor(folder), planner, cfg, out, progress=progress)
+    history = train_rl(
+        run.suite, load_executor(folder), planner, cfg, run.run.task_ids, out, progress=progress
+    )
     print(f"{variant}: {time.perf_counter() - t0:.0f} s")
     history = history[:epochs]  # a run folder may hold a longer run of the variant
     return [first, *history] if first else history

@@ -46,7 +46,6 @@ def suite_run(suite: str, args) -> dict:
     run = Run(out, suite, args.preset)
     if args.tasks:
         run.run = dataclasses.replace(run.run, task_ids=args.tasks)
-        run.rl = dataclasses.replace(run.rl, task_ids=args.tasks)
     if args.data and not (out / "data").exists():
         out.mkdir(parents=True, exist_ok=True)
         os.symlink(Path(args.data).resolve(), out / "data")

@@ -113,7 +113,7 @@ def main() -> int:
     for variant in args.variants:
         label = args.label or variant
         cfg = dataclasses.replace(
-            run.rl, variant=variant, task_ids=tasks, epochs=10**6, eval_every=0,
+            run.rl, variant=variant, epochs=10**6, eval_every=0,
             env_step_budget=args.env_steps, **overrides,
         )  # fmt: skip
         start_dir = run.executor_folder(cfg.executor_conditioning)
@@ -130,7 +130,7 @@ def main() -> int:
             seeded = dataclasses.replace(cfg, seed=seed)
             t0 = time.perf_counter()
             planner = load_planner(run.out / "planner") if cfg.uses_planner else None
-            history = train_rl(run.suite, load_executor(start_dir), planner, seeded, folder)
+            history = train_rl(run.suite, load_executor(start_dir), planner, seeded, tasks, folder)
             seconds = time.perf_counter() - t0
             timing = folder / "rl_seconds.json"
             if not timing.exists():  # the first invocation's time, not a resume's
@@ -200,7 +200,7 @@ def main() -> int:
             vs.append(f"| {label} | {test['only_b']} | {test['only_a']} | {test['p_value']:.2g} |")
     rows += header + vs if vs else []
     plot(out, results / f"{args.name}.png")
-    settings = dataclasses.asdict(dataclasses.replace(run.rl, task_ids=tasks))  # before any --set
+    settings = dataclasses.asdict(run.rl)  # before any --set
     lines = [
         f"# {args.name}",
         "",

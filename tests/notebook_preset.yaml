@@ -25,4 +25,5 @@ run:
   camera_size: 32
   task_ids: [0, 1]
   planner_cv_folds: 2
-  eval_trials: 3
+eval:
+  trials: 3

@@ -75,7 +75,7 @@ def test_data_plan_takes_the_presets_cadence(demos, tmp_path, capsys):
 def test_a_run_records_its_overrides(tmp_path):
     from hiroc.pipeline import Run
 
-    run = Run(tmp_path / "run", "spatial", "tiny", overrides=["rl.lr=1e-4", "run.eval_trials=5"])
-    assert run.rl.lr == 1e-4 and run.run.eval_trials == 5
-    assert run.settings["overrides"] == ["rl.lr=1e-4", "run.eval_trials=5"]
+    run = Run(tmp_path / "run", "spatial", "tiny", overrides=["rl.lr=1e-4", "eval.trials=5"])
+    assert run.rl.lr == 1e-4 and run.eval.trials == 5
+    assert run.settings["overrides"] == ["rl.lr=1e-4", "eval.trials=5"]
     assert run.settings["config"]["rl"]["lr"] == 1e-4

@@ -206,11 +206,11 @@ def test_one_rl_epoch_trains_the_hf_executor(trained, family, tmp_path):
     executor = load_executor(run)
     before = {k: v.clone() for k, v in executor.model.state_dict().items()}
     cfg = RlConfig(
-        variant="no-planner", task_ids=[0], epochs=1, num_envs=2, group_size=2,
+        variant="no-planner", epochs=1, num_envs=2, group_size=2,
         rollout_epochs=2, max_steps=16, num_noop=2, minibatches=1, eval_every=0,
         dynamic_sampling="off", lr=1e-2,
     )  # fmt: skip
-    history = train_rl("spatial", executor, None, cfg, tmp_path / "rl")
+    history = train_rl("spatial", executor, None, cfg, [0], tmp_path / "rl")
     assert len(history) == 1 and history[0]["update/samples"] > 0
     assert history[0]["rollout/episode_steps"] > 0
     after = executor.model.state_dict()
@@ -225,7 +225,7 @@ def test_rollout_records_log_probs_the_update_recomputes(trained):
     from hiroc.rl.rollout import RolloutWorker
 
     executor = load_executor(trained["qwen2_5_vl"][3])
-    cfg = RlConfig(variant="no-planner", task_ids=[0], num_envs=2, group_size=2, max_steps=16,
+    cfg = RlConfig(variant="no-planner", num_envs=2, group_size=2, max_steps=16,
                    num_noop=2, temperature=1.6)  # fmt: skip
     r = RolloutWorker("spatial", executor, None, cfg).collect([0, 0], [1, 1], seed=3)
     i, c = np.nonzero(r.call_mask)
@@ -245,7 +245,7 @@ def test_evaluation_and_serving_take_the_hf_executor(trained):
     from hiroc.serve import Policy, PolicyServer, PolicySession
 
     executor = load_executor(trained["paligemma"][3])
-    cfg = RlConfig(variant="no-planner", task_ids=[0], num_envs=2, group_size=2, max_steps=16,
+    cfg = RlConfig(variant="no-planner", num_envs=2, group_size=2, max_steps=16,
                    num_noop=2)  # fmt: skip
     result = evaluate_policy("spatial", executor, None, cfg, [0], trials=2)
     assert result["tasks"][0]["trials"] == 2 and 0 <= result["average"] <= 1
@@ -270,7 +270,8 @@ def test_evaluation_and_serving_take_the_hf_executor(trained):
 PRESET = """
 executor: {steps: 3, batch_size: 4, lr: 1.0e-2, augment: {shift: 0}, hf: {vision_size: 28}}
 rl: {epochs: 1, num_envs: 2, group_size: 2, max_steps: 16, num_noop: 2, minibatches: 1,
-     eval_every: 0, dynamic_sampling: "off", task_ids: [0]}
+     eval_every: 0, dynamic_sampling: "off"}
+run: {task_ids: [0]}
 """
 
 

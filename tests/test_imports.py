@@ -81,3 +81,17 @@ def test_no_import_cycle():
 
 def test_the_walk_finds_a_cycle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_the_cli_parser_loads_no_torch():
+    """`hiroc --help` and argument errors answer in about a second: the parser (its defaults
+    read from hiroc.config and hiroc.rl.config) must not import torch."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from hiroc.cli import build_parser; build_parser(); "
+        "print('torch' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

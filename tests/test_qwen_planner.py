@@ -188,7 +188,7 @@ def test_drives_the_rl_rollout_in_place_of_the_builtin_planner(tiny, tmp_path):
         run_dir=tmp_path / "executor",
     )
     cfg = RlConfig(
-        task_ids=[0], epochs=1, num_envs=2, group_size=2, replan_every=2, max_steps=26,
+        epochs=1, num_envs=2, group_size=2, replan_every=2, max_steps=26,
         num_noop=2, minibatches=1, eval_every=0, dynamic_sampling="off",
     )  # fmt: skip
     planner = load_qwen_planner(tmp_path / "planner")

@@ -57,9 +57,12 @@ def runs(tmp_path_factory):
     return root
 
 
+TASKS = [0, 1]
+
+
 def _cfg(**kw) -> RlConfig:
     base = dict(
-        task_ids=[0, 1], epochs=2, num_envs=4, group_size=2, replan_every=2, max_steps=26,
+        epochs=2, num_envs=4, group_size=2, replan_every=2, max_steps=26,
         num_noop=2, minibatches=2, eval_every=0, dynamic_sampling="off", lr=1e-3,
     )  # fmt: skip
     return RlConfig(**{**base, **kw})
@@ -137,7 +140,7 @@ def test_rl_groups_never_start_from_an_evaluation_state():
     cfg = _cfg(num_envs=8, group_size=2)
     world = TaskEnv("spatial", 0)
     fixed = [world.reset(init_state=i)["object_poses"][:, :3] for i in range(50)]
-    seeds = [k for t, k in batch_groups("spatial", cfg, 0, 0, 1) if t == 0]
+    seeds = [k for t, k in batch_groups("spatial", cfg, TASKS, 0, 0, 1) if t == 0]
     for k in seeds:
         poses = world.reset(seed=k)["object_poses"][:, :3]
         assert min(np.abs(poses - f).max() for f in fixed) > 1e-3
@@ -257,10 +260,10 @@ def test_dynamic_sampling_refills_up_to_the_cap(runs):
     # an untrained executor never succeeds: the outcome rule keeps no group, so gathering goes
     # on to the cap; with the rule off the first rollout_epochs batches suffice
     strict = _cfg(dynamic_sampling="outcome", rollout_epochs=1, max_rollout_batches=3)
-    parts, _ = gather(worker, "spatial", strict, 0, seed=1)
+    parts, _ = gather(worker, "spatial", strict, TASKS, 0, seed=1)
     assert len(parts) == 3 and not any(p.keep.any() for p in parts)
     assert samples(parts, strict, 7).count == 0
-    parts, _ = gather(worker, "spatial", _cfg(rollout_epochs=2), 0, seed=1)
+    parts, _ = gather(worker, "spatial", _cfg(rollout_epochs=2), TASKS, 0, seed=1)
     assert len(parts) == 2 and all(p.keep.all() for p in parts)
     # the batches cover different training init states
     seeds = [set(p.rollout.init_seeds.tolist()) for p in parts]
@@ -269,12 +272,12 @@ def test_dynamic_sampling_refills_up_to_the_cap(runs):
 
 def test_batch_groups_split_over_ranks():
     cfg = _cfg(num_envs=8, group_size=2)
-    one = batch_groups("spatial", dataclasses.replace(cfg, num_envs=16), 3, 0, 1)
-    two = batch_groups("spatial", cfg, 3, 0, 2)
+    one = batch_groups("spatial", dataclasses.replace(cfg, num_envs=16), TASKS, 3, 0, 1)
+    two = batch_groups("spatial", cfg, TASKS, 3, 0, 2)
     assert one == two and len(two) == 8
-    assert {t for t, _ in two} == {0, 1} and batch_groups("spatial", cfg, 3, 0, 2) == two
-    assert batch_groups("spatial", cfg, 4, 0, 2) != two
-    assert batch_groups("spatial", cfg, 3, 1, 2) != two
+    assert {t for t, _ in two} == {0, 1} and batch_groups("spatial", cfg, TASKS, 3, 0, 2) == two
+    assert batch_groups("spatial", cfg, TASKS, 4, 0, 2) != two
+    assert batch_groups("spatial", cfg, TASKS, 3, 1, 2) != two
 
 
 def test_config_errors():
@@ -282,8 +285,6 @@ def test_config_errors():
         RlConfig(variant="ppo")
     with pytest.raises(ValueError, match="multiple of group_size"):
         RlConfig(num_envs=10, group_size=4)
-    with pytest.raises(ValueError, match="task_ids"):
-        RlConfig(task_ids=[12])
     for name in ("tiny", "small", "paper"):
         assert load_preset(name, "rl").epochs >= 1
 
@@ -292,7 +293,7 @@ def test_training_resumes_exactly_and_logs(runs, tmp_path):
     cfg = _cfg(eval_every=2, eval_trials=1)
     whole = tmp_path / "whole"
     history = train_rl("spatial", load_executor(runs / "subgoal"), load_planner(runs / "planner"),
-                       cfg, whole)  # fmt: skip
+                       cfg, TASKS, whole)  # fmt: skip
     assert [h["epoch"] for h in history] == [0, 1] and "eval/success" in history[1]
     assert history[1]["update/steps"] == 2 and history[1]["env_steps"] > history[0]["env_steps"]
     assert {"loss/approx_kl", "loss/clip_frac_high", "rollout/batches"} <= set(history[1])
@@ -303,31 +304,36 @@ def test_training_resumes_exactly_and_logs(runs, tmp_path):
     part = tmp_path / "part"
     pl = load_planner(runs / "planner")
     train_rl("spatial", load_executor(runs / "subgoal"), pl, dataclasses.replace(cfg, epochs=1),
-             part)  # fmt: skip
+             TASKS, part)  # fmt: skip
     assert load_checkpoint(part)["step"] == 1
     ex = load_executor(runs / "subgoal")
-    resumed = train_rl("spatial", ex, pl, cfg, part)
+    resumed = train_rl("spatial", ex, pl, cfg, TASKS, part)
     assert [h["rollout/success"] for h in resumed] == [h["rollout/success"] for h in history]
     final = load_executor(whole)
     for a, b in zip(final.model.state_dict().values(), ex.model.state_dict().values()):
         assert torch.equal(a, b)
     assert load_executor(part).conditioning == "subgoal"  # an RL run loads as an executor
     with pytest.raises(ValueError, match="no-local"):
-        train_rl("spatial", ex, pl, dataclasses.replace(cfg, variant="no-local"), part)
+        train_rl("spatial", ex, pl, dataclasses.replace(cfg, variant="no-local"), TASKS, part)
+    with pytest.raises(ValueError, match="other settings"):
+        train_rl("spatial", ex, pl, cfg, [0], part)  # the tasks are part of the run's settings
 
 
 def test_variants_check_their_executor(runs, tmp_path):
     flat, pl = load_executor(runs / "instruction"), load_planner(runs / "planner")
     with pytest.raises(ValueError, match="subgoal-conditioned"):
-        train_rl("spatial", flat, pl, _cfg(), tmp_path)
+        train_rl("spatial", flat, pl, _cfg(), TASKS, tmp_path)
     with pytest.raises(ValueError, match="needs a planner"):
-        train_rl("spatial", flat, None, _cfg(variant="no-align"), tmp_path)
+        train_rl("spatial", flat, None, _cfg(variant="no-align"), TASKS, tmp_path)
+    with pytest.raises(ValueError, match="task_ids must be ids in 0..9"):
+        train_rl("spatial", flat, pl, _cfg(variant="no-align"), [12], tmp_path)
 
 
 def test_cli_runs_each_kind_of_variant(runs, tmp_path, capsys):
     preset = tmp_path / "p.yaml"
     preset.write_text(
-        "rl: {task_ids: [0], epochs: 1, num_envs: 2, group_size: 2, max_steps: 18, num_noop: 2,"
+        "run: {task_ids: [0]}\n"
+        "rl: {epochs: 1, num_envs: 2, group_size: 2, max_steps: 18, num_noop: 2,"
         " eval_every: 1, eval_trials: 1}\n"
     )
     common = ["rl", "--suite", "spatial", "--config", str(preset)]
@@ -338,7 +344,7 @@ def test_cli_runs_each_kind_of_variant(runs, tmp_path, capsys):
         if variant != "no-planner":
             argv += ["--planner", str(runs / "planner")]
         assert main([*argv, "--out", str(out)]) == 0
-        assert f"{variant}: 1 epochs on 1 rank(s)" in capsys.readouterr().out
+        assert f"{variant}: 1 epochs on 1 rank(s), tasks [0]" in capsys.readouterr().out
     assert main([*common, "--executor", str(runs / "subgoal"), "--out", str(tmp_path / "x")]) == 2
     assert "needs --planner" in capsys.readouterr().err
     assert main([*common, "--executor", str(tmp_path / "nothing"), "--planner", "p",
@@ -420,7 +426,7 @@ def test_torchrun_two_ranks_runs_the_cli(runs, tmp_path):
 
     preset = tmp_path / "p.yaml"
     preset.write_text(
-        "rl: {task_ids: [0, 1], epochs: 2, num_envs: 2, group_size: 2, max_steps: 18,"
+        "rl: {epochs: 2, num_envs: 2, group_size: 2, max_steps: 18,"
         " num_noop: 2, minibatches: 1, dynamic_sampling: 'off'}\n"
     )
     out = tmp_path / "ddp"

@@ -27,5 +27,6 @@ run:
   camera_size: 64
   task_ids: [0, 1, 2, 4]
   planner_cv_folds: 0  # measured separately (tiny planner, all suites)
-  eval_trials: 20
+eval:
+  trials: 20
   videos: false

@@ -387,6 +387,7 @@ def _cmd_rl(args: argparse.Namespace) -> int:
         k: v for k in ("variant", "epochs", "num_envs") if (v := getattr(args, k)) is not None
     }
     cfg = dataclasses.replace(cfg, **overrides)
+    tasks = args.tasks or load_preset(args.config, "run", args.set).task_ids
     if cfg.uses_planner and not args.planner:
         raise ValueError(f"variant {cfg.variant!r} needs --planner RUN_DIR")
     with _distributed(args.device) as (rank, world, device):
@@ -398,14 +399,15 @@ def _cmd_rl(args: argparse.Namespace) -> int:
                 advance(1)
 
             history = train_rl(
-                args.suite, executor, planner, cfg, args.out, progress, device=device
+                args.suite, executor, planner, cfg, tasks, args.out, progress, device=device
             )
     if rank == 0 and history:
         last = history[-1]
         evals = [h["eval/success"] for h in history if "eval/success" in h]
         tail = f", eval success {100 * evals[-1]:.1f}%" if evals else ""
         print(
-            f"{cfg.variant}: {len(history)} epochs on {world} rank(s), {last['env_steps']} env "
+            f"{cfg.variant}: {len(history)} epochs on {world} rank(s), tasks {tasks}, "
+            f"{last['env_steps']} env "
             f"steps, rollout success {100 * last['rollout/success']:.1f}%{tail}; "
             f"checkpoint in {args.out}/checkpoint"
         )
@@ -628,6 +630,7 @@ def _command_group(sub, name: str, summary: str, description: str):
 
 def build_parser() -> argparse.ArgumentParser:
     import hiroc
+    from hiroc.config import SECTIONS, RunConfig  # torch-free: the defaults come from here
 
     parser = argparse.ArgumentParser(
         prog="hiroc",
@@ -697,10 +700,20 @@ def build_parser() -> argparse.ArgumentParser:
         description=_cmd_data_generate.__doc__,
     )
     q.add_argument("--suite", required=True, help="spatial, object, goal or long")
-    q.add_argument("--demos-per-task", type=int, default=50, help="demos per task (default 50)")
+    q.add_argument(
+        "--demos-per-task",
+        type=int,
+        default=RunConfig.demos_per_task,
+        help=f"demos per task (default {RunConfig.demos_per_task})",
+    )
     q.add_argument("--out", required=True, metavar="DIR", help="dataset folder")
     q.add_argument("--task", type=int, help="only this task id (0..9; default: all ten)")
-    q.add_argument("--size", type=int, default=128, help="camera image side (default 128)")
+    q.add_argument(
+        "--size",
+        type=int,
+        default=RunConfig.camera_size,
+        help=f"camera image side (default {RunConfig.camera_size})",
+    )
     q.set_defaults(func=_cmd_data_generate)
     q = data.add_parser(
         "plan",
@@ -738,7 +751,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--checkpoint-every",
         type=int,
-        default=100,  # hiroc.train.loop.CHECKPOINT_EVERY (not imported: --help stays torch-free)
+        default=100,  # hiroc.train.loop.CHECKPOINT_EVERY (not imported: the parser is torch-free)
         help="steps between checkpoints (default 100; always at the end)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default cpu; cuda: bf16)")
@@ -767,6 +780,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variant", choices=VARIANTS, help="override the preset's variant")
     p.add_argument("--epochs", type=int, help="override the preset's epoch count")
     p.add_argument("--num-envs", type=int, help="envs per rank (a multiple of the group size)")
+    p.add_argument(
+        "--tasks",
+        nargs="+",
+        type=int,
+        metavar="ID",
+        help="task ids (default: the preset's run.task_ids)",
+    )
     p.add_argument("--device", default="cpu", help="torch device of the executor (default cpu)")
     p.set_defaults(func=_cmd_rl)
 
@@ -789,7 +809,7 @@ def build_parser() -> argparse.ArgumentParser:
         "show", help="print a preset's resolved settings", description=_cmd_config_show.__doc__
     )
     _add_preset(q, "--preset")
-    q.add_argument("--section", choices=("run", "planner", "executor", "rl"), help="only this one")
+    q.add_argument("--section", choices=SECTIONS, help="only this one")
     q.set_defaults(func=_cmd_config_show)
 
     ev = _command_group(
@@ -809,7 +829,7 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument(
             "--trials",
             type=int,
-            help="init states per task (default: the preset's run.eval_trials; 50 in the "
+            help="init states per task (default: the preset's eval.trials; 50 in the "
             "shipped presets, LIBERO's protocol)",
         )
         q.add_argument(

@@ -1,10 +1,11 @@
 """Every setting in one place. A preset (`tiny`, `small`, `paper`, or a YAML file of the same
-shape) has four sections, each read into the dataclass its stage takes:
+shape) has five sections, each read into the dataclass its stage takes:
 
-    run       RunConfig           demos, camera size, tasks, evaluation (trials, sampling), media
+    run       RunConfig           demos, camera size, the tasks (the one list every stage uses)
     planner   PlannerSftConfig    the planner's model and its SFT
     executor  ExecutorSftConfig   the executor's model, augmentation and SFT
     rl        RlConfig            hierarchical GRPO (every setting documented in docs/rl.md)
+    eval      EvalConfig          LIBERO's protocol after SFT and after RL, perturbations, videos
 
 Overrides `SECTION.KEY=VALUE` (`rl.lr=1e-4`, `executor.model.d_model=64`; the value is read as
 YAML) apply on top, as `hiroc ... --set` gives them. Unknown keys and values of the wrong type are
@@ -19,25 +20,40 @@ import typing
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import yaml
 
-from hiroc.models.executor import Augment, ExecutorConfig
-from hiroc.models.hf_executor import HfExecutorConfig
-from hiroc.models.planner import PlannerConfig
+from hiroc.envs.perturb import parse_perturbations
 from hiroc.rl.config import RlConfig
-from hiroc.train.executor_sft import ExecutorSftConfig
-from hiroc.train.planner_sft import PlannerSftConfig
+
+if TYPE_CHECKING:
+    from hiroc.train.executor_sft import ExecutorSftConfig
+    from hiroc.train.planner_sft import PlannerSftConfig
 
 PRESET_DIR = Path(__file__).resolve().parent / "assets" / "presets"
 PRESETS = ("tiny", "small", "paper")
+
+
+# settings that moved between sections, named in the error a preset of the old shape gets
+MOVED = {
+    "run.eval_trials": "eval.trials",
+    "run.eval_sampled": "eval.sampled",
+    "run.perturbations": "eval.perturbations",
+    "run.videos": "eval.videos",
+    "rl.task_ids": "run.task_ids",
+}
 
 
 def _build(cls, values: dict, where: str):
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(values) - names
     if unknown:
-        raise ValueError(f"{where}: unknown keys {sorted(unknown)}; known: {sorted(names)}")
+        section = where.rpartition(": ")[2]
+        moved = [f"{section}.{k} is now {MOVED[f'{section}.{k}']}" for k in sorted(unknown)
+                 if f"{section}.{k}" in MOVED]  # fmt: skip
+        hint = f" ({'; '.join(moved)})" if moved else ""
+        raise ValueError(f"{where}: unknown keys {sorted(unknown)}{hint}; known: {sorted(names)}")
     hints = typing.get_type_hints(cls)
     for key, value in values.items():
         if not _fits(value, hints[key]):
@@ -84,27 +100,47 @@ def _describe(hint) -> str:
 
 @dataclass
 class RunConfig:
-    """The `run` section: what `hiroc run` feeds the stages (data, evaluation, reports)."""
+    """The `run` section: the suite's tasks every stage works on (demos, RL groups,
+    evaluation), the demos and the camera."""
 
     demos_per_task: int = 50
     camera_size: int = 128
     task_ids: list[int] = field(default_factory=lambda: list(range(10)))
     planner_cv_folds: int = 5  # 0: skip the cross-validation
-    eval_trials: int = 50  # LIBERO's protocol: 50 init states per task
-    eval_sampled: bool = True  # also run the evaluation sampling at the RL temperature
-    perturbations: list[str] = field(default_factory=list)  # e.g. ["camera:3", "light:3"]
-    videos: bool = True
 
     def __post_init__(self) -> None:
-        if self.demos_per_task < 1 or self.eval_trials < 1 or self.camera_size < 16:
-            raise ValueError(
-                "run: demos_per_task and eval_trials must be >= 1 and camera_size >= 16"
-            )
+        if self.demos_per_task < 1 or self.camera_size < 16:
+            raise ValueError("run: demos_per_task must be >= 1 and camera_size >= 16")
         if not self.task_ids or any(not 0 <= t < 10 for t in self.task_ids):
             raise ValueError(f"run: task_ids must be ids in 0..9, got {self.task_ids}")
 
 
-SECTIONS = ("planner", "executor", "rl", "run")
+@dataclass
+class EvalConfig:
+    """The `eval` section: the evaluation of the SFT'd executor and of the RL'd system (LIBERO's
+    protocol: the fixed init states, greedy, 10 no-op steps on top of the step limit), the
+    LIBERO-Plus perturbations they also run under, and the videos. The episode settings
+    (temperature, planner cadence, step limit) are the rl section's, so the evaluation sees the
+    policy RL trained."""
+
+    trials: int = 50  # fixed init states per task (LIBERO: all 50)
+    sampled: bool = True  # also evaluate sampling at the RL temperature
+    perturbations: list[str] = field(default_factory=list)  # e.g. ["camera:3", "light:3"]
+    videos: bool = True  # a success and a failure of the RL'd system as captioned mp4s
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.trials <= 50:
+            raise ValueError(
+                f"eval: trials must be in 1..50 (the fixed init states), got {self.trials}"
+            )
+        try:
+            parse_perturbations(self.perturbations)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"eval: perturbations: {e}") from e
+
+
+SECTIONS = ("planner", "executor", "rl", "run", "eval")
+SECTION_CLASSES = {"rl": RlConfig, "run": RunConfig, "eval": EvalConfig}
 
 
 def parse_override(item: str) -> tuple[list[str], object]:
@@ -153,8 +189,8 @@ def _read(name_or_path: str, overrides: Sequence[str]) -> tuple[dict, str]:
 
 def load_preset(
     name_or_path: str, kind: str, overrides: Sequence[str] = ()
-) -> PlannerSftConfig | ExecutorSftConfig | RlConfig | RunConfig:
-    """The `kind` section ("planner", "executor", "rl" or "run") of a preset name or YAML, with
+) -> PlannerSftConfig | ExecutorSftConfig | RlConfig | RunConfig | EvalConfig:
+    """The `kind` section (one of SECTIONS) of a preset name or YAML, with
     `SECTION.KEY=VALUE` overrides (those of other sections are checked, then left)."""
     if kind not in SECTIONS:
         raise ValueError(f"kind must be one of {', '.join(SECTIONS)}, got {kind!r}")
@@ -162,8 +198,15 @@ def load_preset(
     if kind not in doc:
         raise ValueError(f"{path}: no '{kind}' section")
     section = dict(doc[kind])
-    if kind in ("rl", "run"):
-        return _build(RlConfig if kind == "rl" else RunConfig, section, f"{path}: {kind}")
+    if kind in SECTION_CLASSES:
+        return _build(SECTION_CLASSES[kind], section, f"{path}: {kind}")
+    # local: the model sections need torch, which the CLI's --help and parser do not load
+    from hiroc.models.executor import Augment, ExecutorConfig
+    from hiroc.models.hf_executor import HfExecutorConfig
+    from hiroc.models.planner import PlannerConfig
+    from hiroc.train.executor_sft import ExecutorSftConfig
+    from hiroc.train.planner_sft import PlannerSftConfig
+
     model_cls, sft_cls = (
         (PlannerConfig, PlannerSftConfig)
         if kind == "planner"

@@ -67,6 +67,7 @@ class Run:
         self.preset = preset
         self.overrides = list(overrides)  # SECTION.KEY=VALUE on top of the preset
         self.run = load_preset(preset, "run", overrides)
+        self.eval = load_preset(preset, "eval", overrides)
         self.planner_cfg = load_preset(preset, "planner", overrides)
         self.executor_cfg = load_preset(preset, "executor", overrides)
         hf_backends = {self.planner_cfg.backend, self.executor_cfg.backend} - {"builtin"}
@@ -77,7 +78,7 @@ class Run:
                 "--model-path DIR, hiroc rl) or take a preset with the built-in backends"
             )
         rl = load_preset(preset, "rl", overrides)
-        self.rl = replace(rl, variant=variant or rl.variant, task_ids=list(self.run.task_ids))
+        self.rl = replace(rl, variant=variant or rl.variant)
         self.state = self._load_state()
 
     # ---- bookkeeping ----
@@ -285,6 +286,7 @@ class Run:
             executor,
             planner,
             self.rl,
+            self.run.task_ids,
             self.out / "rl",
             progress=lambda epoch, row: progress("rl", epoch + 1, self.rl.epochs),
         )
@@ -309,13 +311,13 @@ class Run:
         if kind not in EVAL_FOLDERS:
             raise ValueError(f"kind must be one of {', '.join(EVAL_FOLDERS)}, got {kind!r}")
         if trials is None:
-            trials = self.run.eval_trials
+            trials = self.eval.trials
         elif isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
             raise ValueError(f"trials must be a whole number >= 1, got {trials!r}")
         suite = normalize_suite(suite or self.suite)
         name = kind if suite == self.suite else f"{kind}_{suite}"
         tasks = self.run.task_ids
-        sampled = self.run.eval_sampled
+        sampled = self.eval.sampled
         settings = {"suite": suite, "tasks": list(tasks), "trials": trials, "sampled": sampled}
         executor, planner = self.models(self.out / EVAL_FOLDERS[kind])
 
@@ -344,7 +346,7 @@ class Run:
         (before,) = self.evaluate("executor", reuse=True)
         progress("eval", 1, 2)
         after, *perturbed = self.evaluate(
-            "system", perturbations=self.run.perturbations, reuse=True
+            "system", perturbations=self.eval.perturbations, reuse=True
         )
         progress("eval", 2, 2)
         notes = [
@@ -352,14 +354,14 @@ class Run:
             f"system {100 * after['average']:.1f}%",
         ]
         if perturbed:
-            notes.append(f"{len(self.run.perturbations)} perturbations")
+            notes.append(f"{len(self.eval.perturbations)} perturbations")
         return ", ".join(notes)
 
     def _stage_media(self, progress: Progress) -> str:
         from hiroc.evaluation import case_study, record_episode
 
-        if not self.run.videos:
-            return "skipped (videos: false)"
+        if not self.eval.videos:
+            return "skipped (eval.videos: false)"
         executor, planner = self.models(self.out / "rl")
         system = read_json(self.out / "eval" / "system.json")
         written = []

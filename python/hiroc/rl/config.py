@@ -13,7 +13,7 @@ Variants (the HiRoC paper, RL Tuning and Ablation Study; docs/reference/rl.md):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 VARIANTS = ("hiroc", "loss-sum", "no-local", "no-global", "no-planner", "no-align", "tgrpo")
 # which SFT'd executor each variant starts from, and whether the planner writes its text
@@ -35,7 +35,6 @@ SUBGOAL_SCORES = ("progress", "progress+outcome")
 @dataclass
 class RlConfig:
     variant: str = "hiroc"
-    task_ids: list[int] = field(default_factory=lambda: list(range(10)))
     epochs: int = 200
     group_size: int = 8  # G trajectories per (task, init state)
     num_envs: int = 64  # envs per worker (rank); num_envs / group_size groups an epoch
@@ -92,8 +91,6 @@ class RlConfig:
         for name in ("epochs", "replan_every", "ppo_epochs", "minibatches", "rollout_epochs"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not self.task_ids or any(not 0 <= t < 10 for t in self.task_ids):
-            raise ValueError(f"task_ids must be ids in 0..9, got {self.task_ids}")
         if self.actions_per_call is not None and self.actions_per_call < 1:
             raise ValueError(f"actions_per_call must be >= 1, got {self.actions_per_call}")
         if self.local_weight is not None and not self.local_weight >= 0:

@@ -161,7 +161,7 @@ class RolloutWorker:
         self.num_envs = num_envs or cfg.num_envs
         self.pool = EnvPool(
             suite,
-            [cfg.task_ids[0]] * self.num_envs,
+            [0] * self.num_envs,  # every collect sets its tasks before the reset
             camera_size=executor.image_size,
             autoreset="disabled",
             perturbations=perturbations,

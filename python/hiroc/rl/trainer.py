@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -29,6 +29,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
+from hiroc import _core
 from hiroc.evaluation import fixed_state_episodes
 from hiroc.models.executor import TrainedExecutor
 from hiroc.models.planner import TrainedPlanner
@@ -53,9 +54,9 @@ def _all_sum(values: np.ndarray) -> np.ndarray:
 
 
 def batch_groups(
-    suite: str, cfg: RlConfig, epoch: int, batch: int, world: int
+    suite: str, cfg: RlConfig, task_ids: Sequence[int], epoch: int, batch: int, world: int
 ) -> list[tuple[int, int]]:
-    """(task, init seed) of every group of one rollout batch, over all ranks: the tasks in turn,
+    """(task, init seed) of every group of one rollout batch, over all ranks: `task_ids` in turn,
     each group from a fresh init state of the "rl" stream (never an evaluation state); the state
     index runs on over batches and epochs, offset by the config's seed. Rank r takes the r-th
     block of cfg.groups."""
@@ -63,7 +64,7 @@ def batch_groups(
     first = (epoch * cfg.batch_cap + batch) * total
     out = []
     for g in range(total):
-        task = cfg.task_ids[(first + g) % len(cfg.task_ids)]
+        task = task_ids[(first + g) % len(task_ids)]
         out.append((task, training_seed(suite, task, cfg.seed * 1_000_003 + first + g, "rl")))
     return out
 
@@ -80,7 +81,7 @@ class Part:
 
 
 def gather(
-    worker: RolloutWorker, suite: str, cfg: RlConfig, epoch: int, seed: int
+    worker: RolloutWorker, suite: str, cfg: RlConfig, task_ids: Sequence[int], epoch: int, seed: int
 ) -> tuple[list[Part], float]:
     """This rank's batches for one update (module docstring, step 1), and the seconds taken."""
     rank, world = rank_and_world()
@@ -90,7 +91,7 @@ def gather(
     kept = 0
     t0 = time.perf_counter()
     for b in range(cfg.batch_cap):
-        groups = batch_groups(suite, cfg, epoch, b, world)[
+        groups = batch_groups(suite, cfg, task_ids, epoch, b, world)[
             rank * cfg.groups : (rank + 1) * cfg.groups
         ]
         tasks = [t for t, _ in groups for _ in range(g)]
@@ -235,11 +236,13 @@ def train_rl(
     executor: TrainedExecutor,
     planner: TrainedPlanner | None,
     cfg: RlConfig,
+    task_ids: Sequence[int],
     out_dir: str | os.PathLike,
     progress: Callable[[int, dict], None] | None = None,
     device: str = "cpu",
 ) -> list[dict]:
-    """Runs (or resumes) cfg.epochs epochs of the variant; returns the per-epoch metrics. The
+    """Runs (or resumes) cfg.epochs epochs of the variant on `task_ids` of `suite` (groups from
+    fresh training init states, evaluations on the fixed ones); returns the per-epoch metrics. The
     executor's model is trained in place; the planner is frozen. A checkpoint made with other
     settings (but epochs) is refused; `out_dir` is locked meanwhile."""
     suite = normalize_suite(suite)
@@ -256,7 +259,11 @@ def train_rl(
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     history: list[dict] = []
     start = 0
-    extra = {**executor_fields(executor), "variant": cfg.variant, "suite": suite}
+    task_ids = [int(t) for t in task_ids]
+    if not task_ids or any(not 0 <= t < _core.TASKS_PER_SUITE for t in task_ids):
+        raise ValueError(f"task_ids must be ids in 0..{_core.TASKS_PER_SUITE - 1}, got {task_ids}")
+    extra = {**executor_fields(executor), "variant": cfg.variant, "suite": suite,
+             "task_ids": task_ids}  # fmt: skip
     # a resumed run may ask for more epochs: the ones done are those an uninterrupted run does
     settings = {"config": asdict(cfg), **extra}
     if (state := resume_state(out, settings, ignore=("config.epochs",))) is not None:
@@ -275,7 +282,7 @@ def train_rl(
             break
         model.eval()
         seed = int(np.random.default_rng([cfg.seed, epoch, rank]).integers(2**62))
-        parts, t_roll = gather(worker, suite, cfg, epoch, seed)
+        parts, t_roll = gather(worker, suite, cfg, task_ids, epoch, seed)
         model.train()
         t1 = time.perf_counter()
         upd = _update(
@@ -319,7 +326,7 @@ def train_rl(
         if cfg.eval_every and ((epoch + 1) % cfg.eval_every == 0 or epoch + 1 == cfg.epochs):
             model.eval()
             if rank == 0:
-                res = fixed_state_episodes(worker, cfg.task_ids, cfg.eval_trials, seed=cfg.seed)
+                res = fixed_state_episodes(worker, task_ids, cfg.eval_trials, seed=cfg.seed)
                 trials = sum(v["trials"] for v in res.values())
                 row["eval/success"] = sum(v["successes"] for v in res.values()) / trials
                 row["eval/subgoal_completion"] = (

@@ -35,5 +35,6 @@ run:
   demos_per_task: 50
   camera_size: 128
   planner_cv_folds: 5
-  eval_trials: 50
+eval:
+  trials: 50
   perturbations: [camera:3, robot_init:3, language:3, light:3, background:3, sensor_noise:3, layout:3]

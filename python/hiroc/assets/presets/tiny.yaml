@@ -24,9 +24,10 @@ rl:
   minibatches: 4
   eval_every: 0
 run:
-  # two tasks of the suite at 64 px; evaluation on all 50 fixed init states of each
+  # two tasks of the suite at 64 px
   demos_per_task: 30
   camera_size: 64
   task_ids: [0, 1]
   planner_cv_folds: 3
-  eval_trials: 50
+eval:
+  trials: 50  # all 50 fixed init states of each task
