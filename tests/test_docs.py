@@ -48,3 +48,27 @@ def test_relative_links_in_markdown_resolve():
             if not (page.parent / target.split("#")[0]).exists():
                 broken.append(f"{page.relative_to(ROOT)}: {target}")
     assert not broken, broken
+
+
+API_NAME = re.compile(r"`(hiroc(?:\.[A-Za-z_][A-Za-z0-9_]*)+)")
+
+
+def test_api_names_in_the_pages_exist():
+    """Every `hiroc.x.y` a page names is a module or an attribute of one: a rename that misses
+    the docs fails here."""
+    import importlib
+
+    missing = []
+    for page in tracked("README.md", "docs"):
+        if page.suffix != ".md" or "results" in page.parts:
+            continue
+        for name in set(API_NAME.findall(page.read_text())):
+            module, _, attr = name.rpartition(".")
+            try:
+                importlib.import_module(name)
+            except ImportError:
+                try:
+                    getattr(importlib.import_module(module), attr)
+                except (ImportError, AttributeError):
+                    missing.append(f"{page.relative_to(ROOT)}: {name}")
+    assert missing == []
