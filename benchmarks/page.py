@@ -17,7 +17,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RECORDS = ROOT / "docs" / "results" / "benchmarks"
 PAGE = ROOT / "docs" / "results" / "benchmarks.md"
-ORDER = ("kernels", "sim", "env_throughput", "rollout", "sft", "two_jobs")
+ORDER = ("kernels", "sim", "env_throughput", "rollout", "rollout_overlap", "sft", "two_jobs")
 # records written by hand from the numbers the README gave before this page existed
 TRANSCRIBED = "transcribed from that day's README; ranges span the runs made then"
 

@@ -5,6 +5,7 @@ where the time goes (env physics + rendering, planner, executor, the rest).
     python benchmarks/rollout.py --preset paper     # the largest built-in models (128 px)
     python benchmarks/rollout.py --quick            # 8 envs, 32 px, a smoke run
     python benchmarks/rollout.py --json docs/results/benchmarks/rollout_small.json  # the record
+    python benchmarks/rollout.py --overlap          # could physics overlap the models? (below)
 
 The models have random weights (speed does not depend on them), sized by the preset; the camera
 size and the planner's replan interval are the preset's too, as `hiroc run` would use them. The
@@ -12,6 +13,12 @@ reference, measured in the same run, is the bare env pool stepping the same envs
 actions and rendering where a rollout does (one step in eight); its steps/s over the rollout's
 is the price of the models in the loop. Target: the env and renderer take at most a third of
 rollout time.
+
+`--overlap` asks whether EnvPool-style async send/recv would pay: the pool split in two halves,
+one half stepping its chunk on a thread (the pool releases the GIL) while the planner and the
+executor run on the other half, against the same policy calls and steps done one after the
+other on the whole pool. A ratio near 1 means the models and the physics already share the
+cores, and an async pool would not shorten rollouts on this machine.
 """
 
 from __future__ import annotations
@@ -63,6 +70,65 @@ def bare_pool(suite: str, n: int, size: int, steps: int) -> float:
     return steps * n / (time.perf_counter() - t0)
 
 
+def overlap(suite: str, n: int, size: int, calls: int, executor, planner) -> tuple[float, float]:
+    """Seconds of `calls` policy calls (planner + executor, then 8 env steps) on n envs: done one
+    after the other on one pool, and pipelined over two pools of n / 2 (physics of one half
+    while the models run on the other). Same envs, actions and renders in both."""
+    import threading
+
+    from hiroc.models.prompts import PLANNER_CAMERAS, planner_prompt
+
+    def policy(obs: dict, instructions: list[str]) -> np.ndarray:
+        views = torch.as_tensor(np.stack([obs[f"{c}_image"] for c in PLANNER_CAMERAS], 1))
+        texts = planner.model.generate(
+            views, [planner_prompt(s, None) for s in instructions], planner.tokenizer
+        )
+        inputs = {"agentview": obs["agentview_image"], "eye_in_hand": obs["eye_in_hand_image"],
+                  "proprio": obs["proprio"]}  # fmt: skip
+        out = executor.model.predict_action_chunk(
+            inputs, texts, executor.tokenizer, executor.action_tokenizer, greedy=True
+        )
+        return out["actions"]
+
+    def run_chunk(pool: EnvPool, chunk: np.ndarray, box: list) -> None:
+        for k in range(CHUNK):
+            obs, *_ = pool.step(chunk[:, k], render=k == CHUNK - 1)
+        box[0] = obs
+
+    def fresh(m: int) -> tuple[EnvPool, dict]:
+        pool = EnvPool(suite, [0] * m, camera_size=size, autoreset="disabled")
+        obs, _ = pool.reset(seed=list(range(m)))
+        return pool, obs
+
+    with torch.inference_mode():
+        pool, obs = fresh(n)
+        policy(obs, pool.instructions)  # warm-up
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            box = [None]
+            run_chunk(pool, policy(obs, pool.instructions), box)
+            obs = box[0]
+        serial = time.perf_counter() - t0
+        (a, obs_a), (b, obs_b) = fresh(n // 2), fresh(n // 2)
+        t0 = time.perf_counter()
+        act_a = policy(obs_a, a.instructions)
+        for _ in range(calls):
+            box_a = [None]
+            worker = threading.Thread(target=run_chunk, args=(a, act_a, box_a))
+            worker.start()
+            act_b = policy(obs_b, b.instructions)  # the models on B while A steps
+            worker.join()
+            box_b = [None]
+            worker = threading.Thread(target=run_chunk, args=(b, act_b, box_b))
+            worker.start()
+            obs_a = box_a[0]
+            act_a = policy(obs_a, a.instructions)  # ... and on A while B steps
+            worker.join()
+            obs_b = box_b[0]
+        pipelined = time.perf_counter() - t0
+    return serial, pipelined
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--preset", default="small", help="model sizes (default small)")
@@ -72,12 +138,44 @@ def main() -> int:
     p.add_argument("--max-steps", type=int, default=120, help="env steps per episode")
     p.add_argument("--quick", action="store_true", help="8 envs, 32 px, 40 steps")
     p.add_argument("--json", help="also write the record here (results.py)")
+    p.add_argument("--overlap", action="store_true", help="measure the async-pool question only")
     args = p.parse_args()
     if args.quick:
         args.num_envs, args.size, args.max_steps = 8, 32, 40
     if args.size is None:
         args.size = load_preset(args.preset, "run").camera_size
     executor, planner = build(args.preset, args.size)
+    if args.overlap:
+        calls = max(2, args.max_steps // CHUNK)
+        serial, pipelined = overlap(args.suite, args.num_envs, args.size, calls, executor, planner)
+        print(f"machine: {describe(f'torch {torch.__version__}')}")
+        print(f"{calls} policy calls x {args.num_envs} envs, {args.size} px, {args.preset} models")
+        print(f"one after the other, one pool:        {serial:7.2f} s")
+        print(f"pipelined, two half pools (threads):  {pipelined:7.2f} s")
+        print(f"speed-up of overlapping: {serial / pipelined:.2f}x")
+        if args.json:
+            reference = "the same calls one after the other"
+            results.write(
+                args.json,
+                "rollout_overlap",
+                title="Overlapping physics and models (`benchmarks/rollout.py --overlap`)",
+                about="Whether an async env pool (send / recv on half the envs) would pay: the "
+                "pool split in two halves, one stepping its 8-action chunk on a thread while the "
+                "planner and executor run on the other, against the same policy calls and steps "
+                "one after the other on the whole pool; random-weight models of the preset's "
+                "sizes. A ratio near 1 or below: the models and the physics already fill the "
+                "cores, and the pool stays synchronous.",
+                machine=describe(f"torch {torch.__version__}"),
+                quick=args.quick,
+                columns=["models", "envs x calls", "one after the other (s)", "pipelined (s)"],
+                rows=[[f"`{args.preset}` preset sizes, {args.size} px",
+                       f"{args.num_envs} x {calls}", f"{serial:.2f}", f"{pipelined:.2f}"]],
+                ratios=[results.ratio("speed-up of overlapping", serial / pipelined, reference)],
+                references={reference: {"value": serial, "unit": "s"}},
+                preset=args.preset, num_envs=args.num_envs, camera_size=args.size, calls=calls,
+                serial_seconds=serial, pipelined_seconds=pipelined,
+            )  # fmt: skip
+        return 0
     cfg = RlConfig(
         num_envs=args.num_envs,
         group_size=args.num_envs,

@@ -85,6 +85,14 @@ def test_rollout_benchmark_ratios(tmp_path):
 
 
 @pytest.mark.slow
+def test_rollout_overlap_probe_times_both_loops(tmp_path):
+    record = quick_record("rollout.py", tmp_path, "--overlap")
+    assert_measured_ratios(record)
+    assert record["benchmark"] == "rollout_overlap" and record["calls"] >= 2
+    assert record["serial_seconds"] > 0 and record["pipelined_seconds"] > 0
+
+
+@pytest.mark.slow
 def test_sft_benchmark_ratios(tmp_path):
     record = quick_record("sft.py", tmp_path)
     assert_measured_ratios(record)
