@@ -70,19 +70,25 @@ def bare_pool(suite: str, n: int, size: int, steps: int) -> float:
     return steps * n / (time.perf_counter() - t0)
 
 
-def overlap(suite: str, n: int, size: int, calls: int, executor, planner) -> tuple[float, float]:
-    """Seconds of `calls` policy calls (planner + executor, then 8 env steps) on n envs: done one
-    after the other on one pool, and pipelined over two pools of n / 2 (physics of one half
-    while the models run on the other). Same envs, actions and renders in both."""
+def overlap(
+    suite: str, n: int, size: int, calls: int, replan_every: int, executor, planner
+) -> tuple[float, float]:
+    """Seconds of `calls` policy calls (the planner every `replan_every` calls, the executor at
+    each, then 8 env steps) on n envs: done one after the other on one pool, and pipelined over
+    two pools of n / 2 (physics of one half while the models run on the other). Same envs,
+    actions and renders in both."""
     import threading
 
     from hiroc.models.prompts import PLANNER_CAMERAS, planner_prompt
 
-    def policy(obs: dict, instructions: list[str]) -> np.ndarray:
-        views = torch.as_tensor(np.stack([obs[f"{c}_image"] for c in PLANNER_CAMERAS], 1))
-        texts = planner.model.generate(
-            views, [planner_prompt(s, None) for s in instructions], planner.tokenizer
-        )
+    said: dict[int, list[str]] = {}  # each pool's current subgoals
+
+    def policy(obs: dict, pool: EnvPool, call: int) -> np.ndarray:
+        if call % replan_every == 0:
+            views = torch.as_tensor(np.stack([obs[f"{c}_image"] for c in PLANNER_CAMERAS], 1))
+            prompts = [planner_prompt(s, None) for s in pool.instructions]
+            said[id(pool)] = planner.model.generate(views, prompts, planner.tokenizer)
+        texts = said[id(pool)]
         inputs = {"agentview": obs["agentview_image"], "eye_in_hand": obs["eye_in_hand_image"],
                   "proprio": obs["proprio"]}  # fmt: skip
         out = executor.model.predict_action_chunk(
@@ -102,27 +108,27 @@ def overlap(suite: str, n: int, size: int, calls: int, executor, planner) -> tup
 
     with torch.inference_mode():
         pool, obs = fresh(n)
-        policy(obs, pool.instructions)  # warm-up
+        policy(obs, pool, 0)  # warm-up
         t0 = time.perf_counter()
-        for _ in range(calls):
+        for call in range(calls):
             box = [None]
-            run_chunk(pool, policy(obs, pool.instructions), box)
+            run_chunk(pool, policy(obs, pool, call), box)
             obs = box[0]
         serial = time.perf_counter() - t0
         (a, obs_a), (b, obs_b) = fresh(n // 2), fresh(n // 2)
         t0 = time.perf_counter()
-        act_a = policy(obs_a, a.instructions)
-        for _ in range(calls):
+        act_a = policy(obs_a, a, 0)
+        for call in range(calls):
             box_a = [None]
             worker = threading.Thread(target=run_chunk, args=(a, act_a, box_a))
             worker.start()
-            act_b = policy(obs_b, b.instructions)  # the models on B while A steps
+            act_b = policy(obs_b, b, call)  # the models on B while A steps
             worker.join()
             box_b = [None]
             worker = threading.Thread(target=run_chunk, args=(b, act_b, box_b))
             worker.start()
             obs_a = box_a[0]
-            act_a = policy(obs_a, a.instructions)  # ... and on A while B steps
+            act_a = policy(obs_a, a, call + 1)  # ... and on A while B steps
             worker.join()
             obs_b = box_b[0]
         pipelined = time.perf_counter() - t0
@@ -147,9 +153,13 @@ def main() -> int:
     executor, planner = build(args.preset, args.size)
     if args.overlap:
         calls = max(2, args.max_steps // CHUNK)
-        serial, pipelined = overlap(args.suite, args.num_envs, args.size, calls, executor, planner)
+        every = load_preset(args.preset, "rl").replan_every
+        serial, pipelined = overlap(
+            args.suite, args.num_envs, args.size, calls, every, executor, planner
+        )
         print(f"machine: {describe(f'torch {torch.__version__}')}")
-        print(f"{calls} policy calls x {args.num_envs} envs, {args.size} px, {args.preset} models")
+        print(f"{calls} policy calls x {args.num_envs} envs, {args.size} px, {args.preset} models, "
+              f"planner every {every} calls")  # fmt: skip
         print(f"one after the other, one pool:        {serial:7.2f} s")
         print(f"pipelined, two half pools (threads):  {pipelined:7.2f} s")
         print(f"speed-up of overlapping: {serial / pipelined:.2f}x")
@@ -167,12 +177,15 @@ def main() -> int:
                 "cores, and the pool stays synchronous.",
                 machine=describe(f"torch {torch.__version__}"),
                 quick=args.quick,
-                columns=["models", "envs x calls", "one after the other (s)", "pipelined (s)"],
-                rows=[[f"`{args.preset}` preset sizes, {args.size} px",
-                       f"{args.num_envs} x {calls}", f"{serial:.2f}", f"{pipelined:.2f}"]],
+                columns=["models", "planner every", "envs x calls", "one after the other (s)",
+                         "pipelined (s)", "speed-up"],
+                rows=[[f"`{args.preset}` preset sizes, {args.size} px", f"{every} calls",
+                       f"{args.num_envs} x {calls}", f"{serial:.2f}", f"{pipelined:.2f}",
+                       f"{serial / pipelined:.2f}x"]],
                 ratios=[results.ratio("speed-up of overlapping", serial / pipelined, reference)],
                 references={reference: {"value": serial, "unit": "s"}},
                 preset=args.preset, num_envs=args.num_envs, camera_size=args.size, calls=calls,
+                replan_every=every,
                 serial_seconds=serial, pipelined_seconds=pipelined,
             )  # fmt: skip
         return 0

@@ -115,6 +115,7 @@ def test_results_page_is_what_the_records_give():
         "sim",
         "env_throughput",
         "rollout",
+        "rollout_overlap",
         "sft",
         "two_jobs",
     }
