@@ -79,3 +79,15 @@ def test_a_run_records_its_overrides(tmp_path):
     assert run.rl.lr == 1e-4 and run.eval.trials == 5
     assert run.settings["overrides"] == ["rl.lr=1e-4", "eval.trials=5"]
     assert run.settings["config"]["rl"]["lr"] == 1e-4
+
+
+def test_a_setting_that_moved_section_says_where_it_went():
+    with pytest.raises(ValueError, match=r"run.eval_trials is now eval.trials"):
+        load_preset("tiny", "run", ["run.eval_trials=5"])
+    with pytest.raises(ValueError, match=r"rl.task_ids is now run.task_ids"):
+        load_preset("tiny", "rl", ["rl.task_ids=[0]"])
+    assert load_preset("tiny", "eval", ["eval.trials=5"]).trials == 5
+    with pytest.raises(ValueError, match="eval: perturbations"):
+        load_preset("tiny", "eval", ["eval.perturbations=[wind:3]"])
+    with pytest.raises(ValueError, match="eval: trials must be in 1..50"):
+        load_preset("tiny", "eval", ["eval.trials=51"])
