@@ -337,14 +337,16 @@ def test_cli_runs_each_kind_of_variant(runs, tmp_path, capsys):
         " eval_every: 1, eval_trials: 1}\n"
     )
     common = ["rl", "--suite", "spatial", "--config", str(preset)]
-    for variant, executor in (("loss-sum", "subgoal"), ("no-planner", "instruction"),
-                              ("tgrpo", "subgoal")):  # fmt: skip
+    for variant, executor, tasks in (("loss-sum", "subgoal", []),
+                                     ("no-planner", "instruction", []),
+                                     ("tgrpo", "subgoal", ["--tasks", "1"])):  # fmt: skip
         out = tmp_path / variant
-        argv = [*common, "--variant", variant, "--executor", str(runs / executor)]
+        argv = [*common, "--variant", variant, "--executor", str(runs / executor), *tasks]
         if variant != "no-planner":
             argv += ["--planner", str(runs / "planner")]
         assert main([*argv, "--out", str(out)]) == 0
-        assert f"{variant}: 1 epochs on 1 rank(s), tasks [0]" in capsys.readouterr().out
+        shown = f"tasks [{tasks[-1] if tasks else 0}]"  # the preset's run.task_ids, or --tasks
+        assert f"{variant}: 1 epochs on 1 rank(s), {shown}" in capsys.readouterr().out
     assert main([*common, "--executor", str(runs / "subgoal"), "--out", str(tmp_path / "x")]) == 2
     assert "needs --planner" in capsys.readouterr().err
     assert main([*common, "--executor", str(tmp_path / "nothing"), "--planner", "p",
