@@ -11,7 +11,7 @@
 fixed init states (`hiroc/assets/init_states/<suite>.npz`) after a change to the simulator.
 """
 
-from hiroc.sim.evaluate import SuiteReport, TaskReport, evaluate_expert
+from hiroc.sim.expert_eval import SuiteReport, TaskReport, evaluate_expert
 from hiroc.sim.init_states import (
     NUM_INIT_STATES,
     generate_init_states,
