@@ -158,7 +158,9 @@ def main() -> int:
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for label in labels:
-        rs = [r for r in out["runs"].values() if r["label"] == label]
+        rs = sorted(
+            (r for r in out["runs"].values() if r["label"] == label), key=lambda r: r["seed"]
+        )
         start = out["starts"][rs[0]["start"]]
         s_eps = episodes(start)
         n = len(s_eps)
