@@ -349,6 +349,11 @@ def test_cli_runs_each_kind_of_variant(runs, tmp_path, capsys):
         assert f"{variant}: 1 epochs on 1 rank(s), {shown}" in capsys.readouterr().out
     assert main([*common, "--executor", str(runs / "subgoal"), "--out", str(tmp_path / "x")]) == 2
     assert "needs --planner" in capsys.readouterr().err
+    alone = tmp_path / "rl_only.yaml"
+    alone.write_text("rl: {epochs: 1}\n")
+    argv = ["rl", "--suite", "spatial", "--config", str(alone), "--variant", "no-planner"]
+    assert main([*argv, "--executor", str(runs / "instruction"), "--out", str(tmp_path / "z")]) == 2
+    assert "give --tasks, or a run section" in capsys.readouterr().err
     assert main([*common, "--executor", str(tmp_path / "nothing"), "--planner", "p",
                  "--out", str(tmp_path / "y")]) == 2  # fmt: skip
     assert "no checkpoint" in capsys.readouterr().err
@@ -428,6 +433,7 @@ def test_torchrun_two_ranks_runs_the_cli(runs, tmp_path):
 
     preset = tmp_path / "p.yaml"
     preset.write_text(
+        "run: {task_ids: [0, 1]}\n"
         "rl: {epochs: 2, num_envs: 2, group_size: 2, max_steps: 18,"
         " num_noop: 2, minibatches: 1, dynamic_sampling: 'off'}\n"
     )

@@ -387,7 +387,10 @@ def _cmd_rl(args: argparse.Namespace) -> int:
         k: v for k in ("variant", "epochs", "num_envs") if (v := getattr(args, k)) is not None
     }
     cfg = dataclasses.replace(cfg, **overrides)
-    tasks = args.tasks or load_preset(args.config, "run", args.set).task_ids
+    try:
+        tasks = args.tasks or load_preset(args.config, "run", args.set).task_ids
+    except ValueError as e:  # e.g. a YAML of an rl section alone
+        raise ValueError(f"{e}: give --tasks, or a run section with task_ids") from e
     if cfg.uses_planner and not args.planner:
         raise ValueError(f"variant {cfg.variant!r} needs --planner RUN_DIR")
     with _distributed(args.device) as (rank, world, device):
