@@ -422,7 +422,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     planner cross-validation -> executor alignment SFT -> hierarchical GRPO -> evaluation
     (LIBERO protocol, before and after RL) -> videos -> RUN_DIR/report.md and report.html.
     Each stage is recorded in RUN_DIR/run.json when it finishes and skipped after that; run the
-    same command again to resume a killed run. The tiny preset takes about 15 minutes on a
+    same command again to resume a killed run. The tiny preset takes about 30 minutes on a
     2-core CPU."""
     from hiroc.pipeline import Run
 

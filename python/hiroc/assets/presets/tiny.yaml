@@ -1,4 +1,4 @@
-# tiny: the embedded default, the whole pipeline on two tasks in about 20 minutes on a 2-core CPU
+# tiny: the embedded default, the whole pipeline on two tasks in about 30 minutes on a 2-core CPU
 planner:
   model: {d_model: 64, n_layers: 2, n_heads: 4}
   steps: 400
