@@ -345,27 +345,16 @@ def test_paper_preset_names_the_papers_backends_and_settings():
         Run("unused", "spatial", "paper")
 
 
-FSDP_SCRIPT = """
-import sys, torch.distributed as dist
-sys.path.insert(0, {tests!r})
+FSDP_BODY = """
 from test_hf_executor import sft_config, ExecutorDataset, ActionTokenizer
-from hiroc.models import hf
 from hiroc.train import train_executor
 from pathlib import Path
-dist.init_process_group("gloo")
-shard, sharded = hf.shard, []
-def spy(model):  # the run must really be sharded, not two replicas that happen to agree
-    shard(model)
-    sharded.append(any(type(p).__name__ == "DTensor" for p in model.parameters()))
-hf.shard = spy
 demos = Path({demos!r})
 model, _, _ = train_executor(ExecutorDataset([demos], "instruction"),
                              ActionTokenizer.load(demos.parent / "action_stats.json"),
                              sft_config("paligemma", batch_size=10_000), run_dir={run!r},
                              model_path={model!r})
 assert not any(type(p).__name__ == "DTensor" for p in model.parameters())  # reloaded whole
-assert sharded == [True], sharded
-dist.destroy_process_group()
 """
 
 
@@ -373,11 +362,7 @@ dist.destroy_process_group()
 def test_fsdp_on_two_gloo_ranks_matches_one_process(models, demos, tmp_path):
     """Every rank's batch is the whole demo, so FSDP's averaged gradient is the one process's:
     the gathered weights must match, and the checkpoint resumes in one process."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
+    from fsdp_ranks import run_on_two_ranks
     from safetensors.torch import load_file
 
     ds = ExecutorDataset([demos], "instruction")
@@ -385,15 +370,9 @@ def test_fsdp_on_two_gloo_ranks_matches_one_process(models, demos, tmp_path):
     one = tmp_path / "one"
     whole = sft_config("paligemma", batch_size=10_000)  # every sample in every batch
     train_executor(ds, action_tok, whole, run_dir=one, model_path=models["paligemma"])
-    script = tmp_path / "fsdp.py"
-    tests = str(Path(__file__).resolve().parent)
-    script.write_text(FSDP_SCRIPT.format(tests=tests, demos=str(demos), run=str(tmp_path / "two"),
-                                         model=str(models["paligemma"])))  # fmt: skip
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
-           str(script)]  # fmt: skip
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
-    assert res.returncode == 0, res.stderr[-3000:]
+    body = FSDP_BODY.format(demos=str(demos), run=str(tmp_path / "two"),
+                            model=str(models["paligemma"]))  # fmt: skip
+    run_on_two_ranks(body, tmp_path)
     two = load_file(tmp_path / "two" / "checkpoint" / "model.safetensors")
     ref = load_file(one / "checkpoint" / "model.safetensors")
     assert two.keys() == ref.keys()

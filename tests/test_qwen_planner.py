@@ -217,23 +217,12 @@ def test_cli_trains_a_qwen_planner_that_loads_as_the_planner(tmp_path):
     assert main(argv) == 2  # no --model-path: a clear error
 
 
-FSDP_SCRIPT = """
-import sys, torch.distributed as dist
-sys.path.insert(0, {tests!r})
+FSDP_BODY = """
 from test_qwen_planner import STEPS, make_samples
-from hiroc.models import hf
 from hiroc.train import qwen_planner_sft as qsft
-dist.init_process_group("gloo")
-shard, sharded = hf.shard, []
-def spy(model):  # the run must really be sharded, not two replicas that happen to agree
-    shard(model)
-    sharded.append(any(type(p).__name__ == "DTensor" for p in model.parameters()))
-hf.shard = spy
 planner = qsft.train_qwen_planner(make_samples(), {model!r}, {run!r}, steps=STEPS, lr=1e-2,
-                                batch_size=4)
+                                  batch_size=4)
 assert not any(type(p).__name__ == "DTensor" for p in planner.parameters())  # reloaded whole
-assert sharded == [True], sharded
-dist.destroy_process_group()
 """
 
 
@@ -241,21 +230,10 @@ dist.destroy_process_group()
 def test_fsdp_on_two_gloo_ranks_matches_one_process(trained, tiny, tmp_path):
     """Every rank's batch is the whole sample set, so FSDP's averaged gradient is the one
     process's: the gathered adapter must match, and the checkpoint resumes in one process."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
+    from fsdp_ranks import run_on_two_ranks
     from safetensors.torch import load_file
 
-    script = tmp_path / "fsdp.py"
-    tests = str(Path(__file__).resolve().parent)
-    script.write_text(FSDP_SCRIPT.format(tests=tests, model=str(tiny), run=str(tmp_path / "run")))
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
-           str(script)]  # fmt: skip
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
-    assert res.returncode == 0, res.stderr[-3000:]
+    run_on_two_ranks(FSDP_BODY.format(model=str(tiny), run=str(tmp_path / "run")), tmp_path)
     _, one = trained
     two = load_file(tmp_path / "run" / "checkpoint" / "adapter_model.safetensors")
     ref = load_file(one / "checkpoint" / "adapter_model.safetensors")

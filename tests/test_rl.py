@@ -354,6 +354,12 @@ def test_cli_runs_each_kind_of_variant(runs, tmp_path, capsys):
     argv = ["rl", "--suite", "spatial", "--config", str(alone), "--variant", "no-planner"]
     assert main([*argv, "--executor", str(runs / "instruction"), "--out", str(tmp_path / "z")]) == 2
     assert "give --tasks, or a run section" in capsys.readouterr().err
+    bad = tmp_path / "bad_tasks.yaml"  # a run section with a wrong id: its own error, no hint
+    bad.write_text("run: {task_ids: [12]}\nrl: {epochs: 1}\n")
+    argv[4] = str(bad)
+    assert main([*argv, "--executor", str(runs / "instruction"), "--out", str(tmp_path / "z")]) == 2
+    err = capsys.readouterr().err
+    assert "task_ids must be ids in 0..9" in err and "give --tasks" not in err
     assert main([*common, "--executor", str(tmp_path / "nothing"), "--planner", "p",
                  "--out", str(tmp_path / "y")]) == 2  # fmt: skip
     assert "no checkpoint" in capsys.readouterr().err

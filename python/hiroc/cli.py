@@ -376,7 +376,7 @@ def _cmd_rl(args: argparse.Namespace) -> int:
     torchrun every rank runs its own env pool and seed, and DDP averages the gradients."""
     import dataclasses
 
-    from hiroc.config import load_preset
+    from hiroc.config import MissingSectionError, load_preset
     from hiroc.rl.trainer import train_rl
     from hiroc.train.trained import load_executor, load_planner
     from hiroc.utils.io import check_writable
@@ -389,7 +389,7 @@ def _cmd_rl(args: argparse.Namespace) -> int:
     cfg = dataclasses.replace(cfg, **overrides)
     try:
         tasks = args.tasks or load_preset(args.config, "run", args.set).task_ids
-    except ValueError as e:  # e.g. a YAML of an rl section alone
+    except MissingSectionError as e:  # a YAML of an rl section alone
         raise ValueError(f"{e}: give --tasks, or a run section with task_ids") from e
     if cfg.uses_planner and not args.planner:
         raise ValueError(f"variant {cfg.variant!r} needs --planner RUN_DIR")

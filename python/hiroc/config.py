@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 
 import yaml
 
+from hiroc import _core
 from hiroc.envs.perturb import parse_perturbations
 from hiroc.rl.config import RlConfig
 
@@ -105,14 +106,15 @@ class RunConfig:
 
     demos_per_task: int = 50
     camera_size: int = 128
-    task_ids: list[int] = field(default_factory=lambda: list(range(10)))
+    task_ids: list[int] = field(default_factory=lambda: list(range(_core.TASKS_PER_SUITE)))
     planner_cv_folds: int = 5  # 0: skip the cross-validation
 
     def __post_init__(self) -> None:
         if self.demos_per_task < 1 or self.camera_size < 16:
             raise ValueError("run: demos_per_task must be >= 1 and camera_size >= 16")
-        if not self.task_ids or any(not 0 <= t < 10 for t in self.task_ids):
-            raise ValueError(f"run: task_ids must be ids in 0..9, got {self.task_ids}")
+        last = _core.TASKS_PER_SUITE - 1
+        if not self.task_ids or any(not 0 <= t <= last for t in self.task_ids):
+            raise ValueError(f"run: task_ids must be ids in 0..{last}, got {self.task_ids}")
 
 
 @dataclass
@@ -187,6 +189,10 @@ def _read(name_or_path: str, overrides: Sequence[str]) -> tuple[dict, str]:
     return doc, where
 
 
+class MissingSectionError(ValueError):
+    """A preset YAML without the section a command needs (a caller may have another source)."""
+
+
 def load_preset(
     name_or_path: str, kind: str, overrides: Sequence[str] = ()
 ) -> PlannerSftConfig | ExecutorSftConfig | RlConfig | RunConfig | EvalConfig:
@@ -196,7 +202,7 @@ def load_preset(
         raise ValueError(f"kind must be one of {', '.join(SECTIONS)}, got {kind!r}")
     doc, path = _read(name_or_path, overrides)
     if kind not in doc:
-        raise ValueError(f"{path}: no '{kind}' section")
+        raise MissingSectionError(f"{path}: no '{kind}' section")
     section = dict(doc[kind])
     if kind in SECTION_CLASSES:
         return _build(SECTION_CLASSES[kind], section, f"{path}: {kind}")
