@@ -115,10 +115,8 @@ def main() -> int:
     if args.epochs < 0:
         p.error(f"--epochs must be >= 0, got {args.epochs}")
     from hiroc.pipeline import Run
-    from hiroc.utils.io import read_json
 
-    state = read_json(Path(args.run) / "run.json")
-    run = Run(args.run, state["suite"], state["preset"], state["variant"])
+    run = Run.open(args.run)
     curves = {v: run_variant(run, v, args.epochs, args.eval_every) for v in args.variants}
     results = Path(args.results)
     results.mkdir(parents=True, exist_ok=True)

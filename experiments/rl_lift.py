@@ -99,11 +99,9 @@ def main() -> int:
     from hiroc.rl.trainer import train_rl
     from hiroc.train.loop import read_trainer_json
     from hiroc.train.trained import load_executor, load_planner
-    from hiroc.utils.io import read_json
     from hiroc.utils.stats import mcnemar, rate_with_interval
 
-    state = read_json(Path(args.run) / "run.json")
-    run = Run(args.run, state["suite"], state["preset"], state["variant"])
+    run = Run.open(args.run)
     tasks = args.tasks or list(run.run.task_ids)
     overrides = parse_set(args.set)
     work = run.out / "lift" / args.name

@@ -54,21 +54,27 @@ API_NAME = re.compile(r"`(hiroc(?:\.[A-Za-z_][A-Za-z0-9_]*)+)")
 
 
 def test_api_names_in_the_pages_exist():
-    """Every `hiroc.x.y` a page names is a module or an attribute of one: a rename that misses
-    the docs fails here."""
+    """Every `hiroc.x.y` a page names is a module or an attribute of one (`hiroc.x.Class.method`
+    too): a rename that misses the docs fails here."""
     import importlib
+
+    def exists(name: str) -> bool:
+        parts = name.split(".")
+        for n in range(len(parts), 0, -1):  # the longest importable prefix, then attributes
+            try:
+                obj = importlib.import_module(".".join(parts[:n]))
+            except ImportError:
+                continue
+            return all((obj := getattr(obj, a, None)) is not None for a in parts[n:])
+        return False
 
     missing = []
     for page in tracked("README.md", "docs"):
         if page.suffix != ".md" or "results" in page.parts:
             continue
-        for name in set(API_NAME.findall(page.read_text())):
-            module, _, attr = name.rpartition(".")
-            try:
-                importlib.import_module(name)
-            except ImportError:
-                try:
-                    getattr(importlib.import_module(module), attr)
-                except (ImportError, AttributeError):
-                    missing.append(f"{page.relative_to(ROOT)}: {name}")
+        missing += [
+            f"{page.relative_to(ROOT)}: {name}"
+            for name in sorted(set(API_NAME.findall(page.read_text())))
+            if not exists(name)
+        ]
     assert missing == []

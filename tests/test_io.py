@@ -14,6 +14,7 @@ from hiroc.utils.io import (
     check_writable_file,
     lock_folder,
     remove_orphans,
+    write_file_atomically,
 )
 from hiroc.utils.settings import SettingsMismatch, check_settings
 
@@ -105,6 +106,22 @@ def test_commands_refuse_an_output_they_cannot_write_before_any_work(read_only_d
 def test_atomic_write_leaves_no_temporary_behind(tmp_path):
     atomic_write_bytes(tmp_path / "a.json", b"{}")
     assert [p.name for p in tmp_path.iterdir()] == ["a.json"]
+
+
+def test_a_failed_write_keeps_the_previous_file_and_no_temporary(tmp_path):
+    path = tmp_path / "demo.hdf5"
+    path.write_bytes(b"previous")
+
+    def half_then_fail(tmp):
+        tmp.write_bytes(b"half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_file_atomically(path, half_then_fail)
+    assert [p.name for p in tmp_path.iterdir()] == ["demo.hdf5"]
+    assert path.read_bytes() == b"previous"
+    write_file_atomically(path, lambda tmp: tmp.write_bytes(b"new"))
+    assert path.read_bytes() == b"new" and len(list(tmp_path.iterdir())) == 1
 
 
 def test_settings_mismatch_names_the_setting_and_both_values():

@@ -142,15 +142,24 @@ def test_a_run_folder_serves_its_rl_executor_and_planner(runs, tmp_path):
     import json
     import shutil
 
+    from hiroc.pipeline import Run
+
     run = tmp_path / "run"
+
+    def record(variant: str, overrides: list[str]) -> None:  # the run.json `hiroc run` writes
+        (run / "run.json").unlink(missing_ok=True)  # a Run checks an existing record
+        settings = Run(run, "spatial", "tiny", variant, overrides).settings
+        (run / "run.json").write_text(json.dumps({**settings, "stages": {}}))
+
     shutil.copytree(runs / "executor", run / "executor")
-    (run / "run.json").write_text(json.dumps({"preset": "tiny", "variant": "hiroc"}))
+    record("hiroc", ["rl.replan_every=4"])
     executor, planner, replan_every = run_folders(run)
-    assert (executor, planner, replan_every) == (run / "executor", run / "planner", 1)
+    assert (executor, planner) == (run / "executor", run / "planner")
+    assert replan_every == 4  # the run's override, not the preset's 1
     shutil.copytree(runs / "executor", run / "rl")  # RL has run: its executor is served
     assert run_folders(run)[0] == run / "rl"
-    (run / "run.json").write_text(json.dumps({"preset": "tiny", "variant": "no-planner"}))
-    assert run_folders(run)[1] is None
+    record("no-planner", [])
+    assert run_folders(run)[1:] == (None, 1)
 
 
 def test_cli_serve_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):

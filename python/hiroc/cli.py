@@ -462,12 +462,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     Prints success per task and the average (the paper's Table 1) and writes
     RUN_DIR/eval/<kind>.json. --perturb adds the zero-shot LIBERO-Plus evaluation."""
     from hiroc.pipeline import Run
-    from hiroc.utils.io import lock_folder, read_json
+    from hiroc.utils.io import lock_folder
 
-    state = read_json(f"{args.run}/run.json")
-    run = Run(
-        args.run, state["suite"], state["preset"], state["variant"], state.get("overrides", [])
-    )
+    run = Run.open(args.run)
     wanted = args.perturb
     if wanted == ["all"]:
         from hiroc.envs.perturb import FAMILIES

@@ -81,6 +81,17 @@ class Run:
         self.rl = replace(rl, variant=variant or rl.variant)
         self.state = self._load_state()
 
+    @classmethod
+    def open(cls, out: str | Path) -> Run:
+        """The run recorded in OUT/run.json, with its suite, preset, variant and overrides."""
+        path = Path(out) / "run.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{out}: no run.json (not a 'hiroc run' folder)")
+        state = read_json(path)
+        return cls(
+            out, state["suite"], state["preset"], state["variant"], state.get("overrides", [])
+        )
+
     # ---- bookkeeping ----
     @property
     def settings(self) -> dict:

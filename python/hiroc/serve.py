@@ -21,18 +21,17 @@ import logging
 import os
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from hiroc.client import pack, unpack
-from hiroc.config import load_preset
 from hiroc.models.executor import TrainedExecutor
 from hiroc.models.planner import TrainedPlanner
 from hiroc.models.prompts import PLANNER_CAMERAS, planner_prompt
-from hiroc.utils.io import read_json
+from hiroc.pipeline import Run
 
 log = logging.getLogger("hiroc.serve")
 PROTOCOL = "hiroc-policy/1"
@@ -159,13 +158,10 @@ def run_folders(run_dir: str | os.PathLike) -> tuple[Path, Path | None, int]:
     """What `hiroc serve --run` serves from a 'hiroc run' folder: its RL'd executor (its SFT'd
     one before RL has run), its planner when the run's variant uses one, and the preset's
     replanning interval."""
-    run = Path(run_dir)
-    if not (run / "run.json").is_file():
-        raise FileNotFoundError(f"{run}: no run.json (not a 'hiroc run' folder)")
-    state = read_json(run / "run.json")
-    rl = replace(load_preset(state["preset"], "rl"), variant=state["variant"])
-    executor = run / "rl" if (run / "rl" / "checkpoint").is_dir() else run / "executor"
-    return executor, run / "planner" if rl.uses_planner else None, rl.replan_every
+    run = Run.open(run_dir)  # the preset with the run's overrides (its replan_every included)
+    out, rl = run.out, run.rl
+    executor = out / "rl" if (out / "rl" / "checkpoint").is_dir() else out / "executor"
+    return executor, out / "planner" if rl.uses_planner else None, rl.replan_every
 
 
 class _Stats:

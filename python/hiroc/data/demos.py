@@ -53,7 +53,7 @@ from hiroc.envs.pool import EnvPool
 from hiroc.sim import ScriptedExpert, TaskEnv, training_seed
 from hiroc.tasks import get_task, normalize_suite
 from hiroc.tokenizer import ActionTokenizer
-from hiroc.utils.io import fsync_dir, lock_folder, temp_path
+from hiroc.utils.io import lock_folder, write_file_atomically
 from hiroc.utils.settings import check_settings
 
 RENDER_BATCH = 16  # states rendered per call
@@ -209,11 +209,9 @@ def write_task_demos(
     import h5py
 
     spec = get_task(suite, task_id)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(path)
     checked = {"fletcher32": True}
-    try:
+
+    def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as f:
             data = f.create_group("data")
             data.attrs["env_name"] = f"hiroc/LIBERO-{spec.suite.capitalize()}-v0"
@@ -251,14 +249,8 @@ def write_task_demos(
         # the digest of what reads back, so that a reader computes the very same
         with h5py.File(tmp, "r+") as f:
             f.attrs[_DIGEST] = content_digest(f)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    fsync_dir(path.parent)
-    return path
+
+    return write_file_atomically(path, write)
 
 
 _DIGEST = "hiroc_sha256"

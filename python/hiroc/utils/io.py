@@ -117,16 +117,15 @@ def remove_orphans(folder: str | os.PathLike) -> list[str]:
 
 
 # ---- files ---------------------------------------------------------------------------------------
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write `data` to a temp file beside `path`, fsync, rename over `path`, fsync the folder."""
+def write_file_atomically(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
+    """`write(tmp)` creates a temporary file beside `path`; once complete it is fsynced and
+    renamed over `path`, and the folder is fsynced. If `write` raises, the temporary goes."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path(path)
     try:
-        with open(tmp, "xb") as f:
-            os.fchmod(f.fileno(), _FILE_MODE)
-            f.write(data)
-            f.flush()
+        write(tmp)
+        with open(tmp, "rb") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
@@ -134,6 +133,17 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         raise
     fsync_dir(path.parent)
     return path
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """`data` into a temporary file beside `path`, then `write_file_atomically`'s rename."""
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "xb") as f:
+            os.fchmod(f.fileno(), _FILE_MODE)
+            f.write(data)
+
+    return write_file_atomically(path, write)
 
 
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
