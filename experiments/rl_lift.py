@@ -119,6 +119,8 @@ def main() -> int:
         if sft is None or sft["step"] < run.executor_cfg.steps:  # e.g. no-align's flat start
             run.train_executor(cfg.executor_conditioning)
         start_key = f"{start_dir.name}{'_planner' if cfg.uses_planner else ''}"
+        if cfg.temperature != run.rl.temperature:  # its sampled rate is at this temperature
+            start_key += f"_T{cfg.temperature:g}"
         start = evaluation(
             work / f"start_{start_key}.json", run, start_dir, cfg, tasks, args.trials
         )

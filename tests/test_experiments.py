@@ -73,13 +73,19 @@ def test_rl_lift_pairs_every_run_with_its_start(tmp_path, micro_preset):
               "--trials", "1", "--notes", str(notes)]  # fmt: skip
     run_script("rl_lift.py", *common, "--variants", "hiroc", "no-global", "--seeds", "0")
     run_script("rl_lift.py", *common, "--variants", "hiroc", "--seeds", "1")  # adds to the page
+    run_script("rl_lift.py", *common, "--variants", "hiroc", "--seeds", "0",
+               "--set", "temperature=0.5", "--label", "T=0.5")  # fmt: skip
     page = (res / "lift.md").read_text()
     assert "| hiroc |" in page and "| no-global |" in page
     assert "--variants hiroc --seeds 0 1" in page and "--variants no-global --seeds 0" in page
     assert "| no-global | " in page.split("Each variant against hiroc")[1]  # the paired test
     assert "Reading: within noise at this size." in page
     summary = json.loads((res / "lift.json").read_text())
-    assert sorted(summary["runs"]) == ["hiroc_s0", "hiroc_s1", "no-global_s0"]
+    assert sorted(summary["runs"]) == ["T=0.5_s0", "hiroc_s0", "hiroc_s1", "no-global_s0"]
+    # the start's sampled rate at each run's temperature: one more start for T=0.5
+    assert sorted(summary["starts"]) == ["executor_planner", "executor_planner_T0.5"]
+    assert summary["starts"]["executor_planner_T0.5"]["temperature"] == 0.5
+    assert "| T=0.5 |" in page
     for r in summary["runs"].values():
         assert r["history"][-1]["env_steps"] >= 10  # the budget, not the preset's epochs
         assert 0 <= r["mcnemar"]["p_value"] <= 1
