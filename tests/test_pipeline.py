@@ -83,6 +83,18 @@ def test_a_run_folder_keeps_its_settings(micro_run, tmp_path, capsys):
     with pytest.warns(UserWarning, match="records no settings"):
         run = Run(legacy, "spatial", str(edited))
     assert run.state["config"] == run.settings["config"]
+    # a run.json of the shape before settings moved section (MOVED) opens as today's
+    older = tmp_path / "older"
+    settings = Run(older, "spatial", str(edited)).settings
+    settings["config"]["rl"]["task_ids"] = settings["config"]["run"]["task_ids"]
+    settings["config"]["run"].update(eval_trials=2, videos=True)  # eval: not part of a run's id
+    atomic_write_json(older / "run.json", {**settings, "stages": {}})
+    run = Run(older, "spatial", str(edited))
+    assert run.state["config"] == run.settings["config"]
+    settings["config"]["rl"]["task_ids"] = [1]  # RL ran on other tasks than the run names
+    atomic_write_json(older / "run.json", {**settings, "stages": {}})
+    with pytest.raises(SettingsMismatch, match=r"config.rl.task_ids: \[1\] there"):
+        Run(older, "spatial", str(edited))
 
 
 def test_eval_commands(micro_run, capsys):

@@ -120,6 +120,8 @@ class Run:
             warnings.warn(
                 f"{path} records no settings (an older hiroc made it); taking today's", stacklevel=2
             )
+        else:
+            _upgrade(state["config"])
         state = {**want, **state}  # what an older hiroc did not record (overrides: none)
         check_settings(
             {k: state[k] for k in want if k in state},
@@ -392,3 +394,19 @@ class Run:
         from hiroc.report import write_report
 
         return str(write_report(self.out))
+
+
+def _upgrade(config: dict) -> None:
+    """A run.json of an older hiroc, in place: a setting that has since moved section (MOVED)
+    is dropped where the run records its new place with the same value, or does not record that
+    section (eval, which a run's identity leaves out); a moved setting that disagrees stays, so
+    the check names it."""
+    from hiroc.config import MOVED
+
+    for old, new in MOVED.items():
+        (section, key), (new_section, new_key) = old.split("."), new.split(".")
+        if key not in config.get(section, {}):
+            continue
+        if new_section not in config or config[new_section].get(new_key) == config[section][key]:
+            del config[section][key]
+
