@@ -18,7 +18,9 @@ rl:
   num_envs: 64
   group_size: 8
   replan_every: 1  # the built-in planner is cheap: asked at every call, the subgoal never lags
-  temperature: 1.0  # the built-in executor's bins are broad: 1.6 (SimpleVLA-RL) samples noise
+  # the built-in executor's bins are broad: 1.6 (SimpleVLA-RL) samples noise; 0.5 lifted greedy
+  # success more steadily at the tiny size (the tiny preset), not yet measured at this one
+  temperature: 1.0
   lr: 2.0e-4
   ppo_epochs: 2
   minibatches: 4

@@ -18,7 +18,10 @@ rl:
   num_envs: 64
   group_size: 8
   replan_every: 1  # the built-in planner is cheap: asked at every call, the subgoal never lags
-  temperature: 1.0  # the built-in executor's bins are broad: 1.6 (SimpleVLA-RL) samples noise
+  # sampled near the argmax, the rollouts improve the policy the greedy evaluation runs: at 0.5
+  # greedy success rose in every seed on Goal and Object, at 1.0 it fell in some
+  # (docs/results/temperature_goal_tiny.md, temperature_object_tiny.md)
+  temperature: 0.5
   lr: 2.0e-4
   ppo_epochs: 2
   minibatches: 4
