@@ -63,8 +63,9 @@ def test_planner_accuracy_reports_every_suite_asked(tmp_path, micro_preset):
 @pytest.mark.slow
 def test_rl_lift_pairs_every_run_with_its_start(tmp_path, micro_preset):
     run = tmp_path / "run"
+    # made with an override: the script must reopen the run with it
     argv = ["run", "--suite", "spatial", "--preset", str(micro_preset), "--out", str(run),
-            "--set", "rl.clip_high=0.3"]  # the script reopens the run with its overrides
+            "--set", "rl.clip_high=0.3"]  # fmt: skip
     assert main([*argv, "--until", "executor"]) == 0
     notes = tmp_path / "notes.md"
     notes.write_text("Reading: within noise at this size.\n")

@@ -409,4 +409,3 @@ def _upgrade(config: dict) -> None:
             continue
         if new_section not in config or config[new_section].get(new_key) == config[section][key]:
             del config[section][key]
-
