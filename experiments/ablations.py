@@ -49,12 +49,12 @@ def start_eval(run, cfg, folder: Path, planner) -> dict:
 def run_variant(run, variant: str, epochs: int, eval_every: int) -> list[dict]:
     """The variant's history, led by the greedy evaluation of its starting checkpoint."""
     from hiroc.rl.trainer import train_rl
-    from hiroc.train.trained import load_executor, load_planner
+    from hiroc.train.trained import load_executor
 
     cfg = dataclasses.replace(run.rl, variant=variant, epochs=max(1, epochs), eval_every=eval_every)
     folder = run.executor_folder(cfg.executor_conditioning)
     run.train_executor(cfg.executor_conditioning)  # a finished SFT returns at once
-    planner = load_planner(run.out / "planner") if cfg.uses_planner else None
+    planner = run.loop_planner() if cfg.uses_planner else None
     first = start_eval(run, cfg, folder, planner) if eval_every or epochs == 0 else None
     t0 = time.perf_counter()
 

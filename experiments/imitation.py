@@ -1,7 +1,9 @@
 """How well the SFT'd executors imitate, per suite: the hiroc system before RL (the subgoal-aligned
 executor with the built-in planner in the loop) beside the same executor with the oracle subgoal
 (the tracker's; the gap is the planner's cost) and the flat executor on the instruction (the start
-of the no-planner baseline). Writes docs/results/NAME.md and NAME.json.
+of the no-planner baseline). Where the preset refines the planner on-policy
+(run.planner_dagger_rounds), the SFT planner before it is measured too. Writes
+docs/results/NAME.md and NAME.json.
 
     python experiments/imitation.py --suites spatial object goal long --name imitation_small
     python experiments/imitation.py --suites object --tasks 0 1 --preset tiny --name quick
@@ -9,8 +11,8 @@ of the no-planner baseline). Writes docs/results/NAME.md and NAME.json.
 Protocol (docs/method.md): demos from seeded training init states only; evaluation greedy on
 LIBERO's 50 fixed init states of every task, the 10 no-op steps on top of the suite's step limit;
 success with its Wilson 95% interval. Each suite's stages run in RUN_ROOT/<suite> through
-`hiroc run`'s pipeline (demos, planner, executor), so a killed run resumes; `--data DIR` reuses
-demo files made with `hiroc data generate` instead of making them again.
+`hiroc run`'s pipeline (demos, planner, executor, planner DAgger), so a killed run resumes;
+`--data DIR` reuses demo files made with `hiroc data generate` instead of making them again.
 """
 
 from __future__ import annotations
@@ -24,12 +26,14 @@ from pathlib import Path
 
 import torch
 
+from hiroc.utils.io import read_json
 from hiroc.utils.machine import describe
 
 ROOT = Path(__file__).resolve().parent.parent
 TARGETS = {"spatial": 0.85, "object": 0.90, "goal": 0.80, "long": 0.65}
-POLICIES = (
-    ("hiroc", "subgoal", "planner"),
+POLICIES = (  # (name, the executor's conditioning, who gives it the subgoal)
+    ("hiroc", "subgoal", "planner"),  # the run's planner: refined on-policy when the preset says
+    ("sft-planner", "subgoal", "sft planner"),  # before that refinement (runs that have one)
     ("oracle", "subgoal", "oracle"),
     ("flat", "instruction", None),
 )
@@ -50,11 +54,15 @@ def suite_run(suite: str, args) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         os.symlink(Path(args.data).resolve(), out / "data")
     log = lambda msg: print(f"[{suite}] {msg}", flush=True)  # noqa: E731
-    run.execute(log=log, until="executor")
+    run.execute(log=log, until="planner_dagger")
+    stages = run.state["stages"]
     seconds = {
-        "subgoal executor SFT": run.state["stages"]["executor"]["seconds"],
-        "planner SFT": run.state["stages"]["planner"]["seconds"],
+        "subgoal executor SFT": stages["executor"]["seconds"],
+        "planner SFT": stages["planner"]["seconds"],
     }
+    refined = run.planner_folder != out / "planner"
+    if refined:
+        seconds["planner DAgger"] = stages["planner_dagger"]["seconds"]
     if "flat" in args.policies:
         flat_state = out / "executor_flat" / "sft_seconds.json"
         t0 = time.perf_counter()
@@ -63,10 +71,15 @@ def suite_run(suite: str, args) -> dict:
             flat_state.write_text(json.dumps({"seconds": time.perf_counter() - t0}))
         seconds["flat executor SFT"] = json.loads(flat_state.read_text())["seconds"]
     cfg = dataclasses.replace(run.rl, num_envs=args.num_envs or run.rl.num_envs, group_size=1)
-    planner = load_planner(out / "planner")
+    givers = {
+        "planner": run.loop_planner(),
+        "sft planner": load_planner(out / "planner"),
+        "oracle": ORACLE,
+        None: None,
+    }
     results = {}
     for name, conditioning, who in POLICIES:
-        if name not in args.policies:
+        if name not in args.policies or (who == "sft planner" and not refined):
             continue
         cache = out / "eval" / f"imitation_{name}.json"
         if not cache.exists():
@@ -74,7 +87,7 @@ def suite_run(suite: str, args) -> dict:
             res = evaluate_policy(
                 suite,
                 load_executor(run.executor_folder(conditioning)),
-                {"planner": planner, "oracle": ORACLE, None: None}[who],
+                givers[who],
                 cfg,
                 run.run.task_ids,
                 args.trials,
@@ -84,23 +97,24 @@ def suite_run(suite: str, args) -> dict:
             cache.write_text(json.dumps(res))
         results[name] = json.loads(cache.read_text())
         log(f"{name}: {100 * results[name]['average']:.1f}%")
-    return {"seconds": seconds, "results": results, "tasks": run.run.task_ids}
+    dagger = read_json(out / "planner_dagger" / "rounds.json") if refined else []
+    return {"seconds": seconds, "results": results, "tasks": run.run.task_ids, "dagger": dagger}
 
 
 def table(suites: dict[str, dict]) -> list[str]:
     from hiroc.utils.stats import rate_with_interval
 
     rows = [
-        "| suite | target | hiroc (planner) | oracle subgoal | flat (instruction) "
-        "| SFT min: subgoal / flat / planner |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| suite | target | hiroc (planner) | SFT planner | oracle subgoal | flat (instruction) "
+        "| SFT min: subgoal / flat / planner (+ DAgger) |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for suite, s in suites.items():
         cells = []
         for name, _, _ in POLICIES:
             r = s["results"].get(name)
             if r is None:
-                cells.append("not run")
+                cells.append("-" if name == "sft-planner" else "not run")
                 continue
             k = sum(t["successes"] for t in r["tasks"])
             n = sum(t["trials"] for t in r["tasks"])
@@ -110,13 +124,18 @@ def table(suites: dict[str, dict]) -> list[str]:
             f"{sec[k] / 60:.0f}" if k in sec else "-"
             for k in ("subgoal executor SFT", "flat executor SFT", "planner SFT")
         )
+        if "planner DAgger" in sec:
+            minutes += f" (+ {sec['planner DAgger'] / 60:.0f})"
         target = f">= {100 * TARGETS[suite]:.0f}%"
         rows.append(f"| {suite} | {target} | " + " | ".join(cells) + f" | {minutes} |")
     return rows
 
 
 def per_task(suite: str, s: dict) -> list[str]:
-    rows = [f"| {suite} task | hiroc | oracle | flat |", "|---|---:|---:|---:|"]
+    rows = [
+        f"| {suite} task | hiroc | SFT planner | oracle | flat |",
+        "|---|---:|---:|---:|---:|",
+    ]
     by = {name: {t["task_id"]: t for t in r["tasks"]} for name, r in s["results"].items()}
     for t in s["tasks"]:
         cells = [
@@ -125,6 +144,24 @@ def per_task(suite: str, s: dict) -> list[str]:
         ]
         rows.append(f"| {t} | " + " | ".join(cells) + " |")
     return rows
+
+
+def dagger_lines(suites: dict[str, dict]) -> list[str]:
+    """The planner's closed-loop accuracy (its queries that matched the tracker) per round of
+    its on-policy refinement, for the suites that had one."""
+    lines = []
+    for suite, s in suites.items():
+        rounds = s.get("dagger") or []
+        if rounds:
+            steps = ", ".join(
+                f"round {r['round']}: {100 * r['closed_loop_accuracy']:.1f}% of "
+                f"{r['queries']} queries (rollout success {100 * r['rollout_success']:.0f}%)"
+                for r in rounds
+            )
+            lines.append(
+                f"- {suite}, the planner's closed-loop accuracy before each round: {steps}"
+            )
+    return lines + [""] if lines else []
 
 
 def main() -> int:
@@ -159,7 +196,9 @@ def main() -> int:
             f"# {args.name}",
             "",
             "The hiroc system before RL (subgoal-aligned executor + built-in planner), the same "
-            "executor with the oracle subgoal, and the flat executor on the instruction. Greedy, "
+            "executor with the SFT planner before its on-policy refinement (where the preset "
+            "has one) and with the oracle subgoal, and the flat executor on the instruction. "
+            "Greedy, "
             f"{args.trials} fixed init states per task, LIBERO's 10 no-op steps on top of the "
             "step limit, success with its Wilson 95% interval; demos from seeded training init "
             "states only (docs/method.md).",
@@ -171,6 +210,7 @@ def main() -> int:
             "",
             *table(suites),
             "",
+            *dagger_lines(suites),
         ]
         for name, s in suites.items():
             lines += per_task(name, s) + [""]

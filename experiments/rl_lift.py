@@ -48,11 +48,11 @@ def parse_set(items: list[str]) -> dict:
 def evaluation(path: Path, run, executor_dir: Path, cfg, tasks, trials: int) -> dict:
     """Greedy and sampled evaluation on the fixed init states, cached at `path`."""
     from hiroc.evaluation import evaluate_policy
-    from hiroc.train.trained import load_executor, load_planner
+    from hiroc.train.trained import load_executor
 
     if path.exists():
         return json.loads(path.read_text())
-    planner = load_planner(run.out / "planner") if cfg.uses_planner else None
+    planner = run.loop_planner() if cfg.uses_planner else None
     t0 = time.perf_counter()
     res = evaluate_policy(
         run.suite, load_executor(executor_dir), planner, cfg, tasks, trials, sampled=True
@@ -98,7 +98,7 @@ def main() -> int:
     from hiroc.pipeline import Run
     from hiroc.rl.trainer import train_rl
     from hiroc.train.loop import read_trainer_json
-    from hiroc.train.trained import load_executor, load_planner
+    from hiroc.train.trained import load_executor
     from hiroc.utils.stats import mcnemar, rate_with_interval
 
     run = Run.open(args.run)
@@ -129,7 +129,7 @@ def main() -> int:
             folder = work / f"{label}_s{seed}"
             seeded = dataclasses.replace(cfg, seed=seed)
             t0 = time.perf_counter()
-            planner = load_planner(run.out / "planner") if cfg.uses_planner else None
+            planner = run.loop_planner() if cfg.uses_planner else None
             history = train_rl(run.suite, load_executor(start_dir), planner, seeded, tasks, folder)
             seconds = time.perf_counter() - t0
             timing = folder / "rl_seconds.json"

@@ -128,7 +128,8 @@ planner: {model: {d_model: 32, n_layers: 1, n_heads: 2}, steps: 3, batch_size: 8
 executor: {model: {d_model: 32, n_layers: 1, n_heads: 2}, steps: 3, batch_size: 8}
 rl: {epochs: 1, num_envs: 4, group_size: 2, replan_every: 2, max_steps: 34, num_noop: 2,
      minibatches: 1, eval_every: 1, eval_trials: 1, dynamic_sampling: "off"}
-run: {demos_per_task: 2, camera_size: 32, task_ids: [0, 1], planner_cv_folds: 2}
+run: {demos_per_task: 2, camera_size: 32, task_ids: [0, 1], planner_cv_folds: 2,
+      planner_dagger_rounds: 1, planner_dagger_episodes: 2, planner_dagger_steps: 2}
 eval: {trials: 2, perturbations: ["light:2"]}
 """
 

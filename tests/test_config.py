@@ -27,11 +27,13 @@ def test_overrides_reach_the_dataclasses_and_leave_the_rest():
         ("rl.lr=fast", "rl.lr: 'fast' is not a number"),
         ("rl.lr.x=1", "lr is a setting, not a section"),
         ("rl.group_size=[1", "not valid YAML"),
+        ("run.planner_dagger_rounds=-1", "planner_dagger_rounds must be >= 0"),
+        ("run.planner_dagger_steps=0", "planner_dagger_steps must be >= 1"),
     ],
 )
 def test_a_bad_override_is_named(item, message):
     with pytest.raises(ValueError, match=message):
-        load_preset("tiny", "rl", [item])
+        load_preset("tiny", "run" if item.startswith("run.") else "rl", [item])
 
 
 def test_yaml_numbers_without_a_dot_are_numbers():

@@ -101,6 +101,11 @@ def test_imitation_reports_the_three_policies(tmp_path, micro_preset):
         "--runs", str(tmp_path / "runs"), "--results", str(res), "--name", "imit",
     )  # fmt: skip
     page = (res / "imit.md").read_text()
-    for policy in ("hiroc", "oracle", "flat"):
+    for policy in ("hiroc", "SFT planner", "oracle", "flat"):
         assert policy in page, policy
     assert "spatial" in out and (res / "imit.json").is_file()
+    # the micro preset refines its planner: the SFT one is measured beside, and each round shown
+    spatial = json.loads((res / "imit.json").read_text())["spatial"]
+    assert set(spatial["results"]) == {"hiroc", "sft-planner", "oracle", "flat"}
+    assert [r["round"] for r in spatial["dagger"]] == [0]
+    assert "closed-loop accuracy" in page

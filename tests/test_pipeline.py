@@ -27,9 +27,10 @@ def test_every_stage_runs_and_leaves_its_outputs(micro_run):
     assert list(state["stages"]) == list(STAGES)
     assert all(s["done"] for s in state["stages"].values())
     for path in ("data", "plan/plan.json", "planner/checkpoint", "planner_cv.json",
-                 "executor/checkpoint", "rl/checkpoint", "rl/metrics.jsonl",
-                 "eval/executor.json", "eval/system.json", "eval/system_perturb.json",
-                 "case_study.png", "report.md", "report.html"):  # fmt: skip
+                 "executor/checkpoint", "planner_dagger/checkpoint", "rl/checkpoint",
+                 "rl/metrics.jsonl", "eval/executor.json", "eval/system.json",
+                 "eval/system_perturb.json", "case_study.png", "report.md",
+                 "report.html"):  # fmt: skip
         assert (out / path).exists(), path
     system = json.loads((out / "eval/system.json").read_text())
     assert [t["trials"] for t in system["tasks"]] == [2, 2]
@@ -95,6 +96,22 @@ def test_a_run_folder_keeps_its_settings(micro_run, tmp_path, capsys):
     atomic_write_json(older / "run.json", {**settings, "stages": {}})
     with pytest.raises(SettingsMismatch, match=r"config.rl.task_ids: \[1\] there"):
         Run(older, "spatial", str(edited))
+    # a run.json from before a setting existed (ADDED) records the value that did what it did:
+    # no DAgger rounds, which a preset that refines the planner does not match
+    unrefined = ["run.planner_dagger_rounds=0", "run.planner_dagger_episodes=64",
+                 "run.planner_dagger_steps=300"]  # fmt: skip
+    for overrides, error in (([], "planner_dagger_rounds: 0 there, 1 now"), (unrefined, None)):
+        before = tmp_path / f"before{len(overrides)}"
+        settings = Run(before, "spatial", str(edited), None, overrides).settings
+        for key in ("rounds", "episodes", "steps"):
+            del settings["config"]["run"][f"planner_dagger_{key}"]
+        atomic_write_json(before / "run.json", {**settings, "stages": {}})
+        if error:
+            with pytest.raises(SettingsMismatch, match=error):
+                Run(before, "spatial", str(edited), None, overrides)
+        else:
+            run = Run(before, "spatial", str(edited), None, overrides)
+            assert run.state["config"]["run"]["planner_dagger_rounds"] == 0
 
 
 def test_eval_commands(micro_run, capsys):

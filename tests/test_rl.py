@@ -1,6 +1,7 @@
 """Hierarchical GRPO: rollouts with the planner in the loop, each variant's advantage against
 the paper's formulas, dynamic sampling, the update, checkpoints that resume exactly, the CLI, and
-two gloo ranks that take the same step as one process."""
+two gloo ranks that take the same step as one process; the planner's on-policy refinement on
+those rollouts (DAgger)."""
 
 import dataclasses
 import json
@@ -21,11 +22,18 @@ from hiroc.models.executor import ExecutorConfig
 from hiroc.models.planner import PlannerConfig
 from hiroc.rl.config import VARIANTS, RlConfig
 from hiroc.rl.credit import kept_groups, subgoal_scores, variant_advantages
-from hiroc.rl.rollout import Rollout, RolloutWorker
+from hiroc.rl.rollout import ORACLE, Rollout, RolloutWorker
 from hiroc.rl.trainer import Part, _update, batch_groups, gather, samples, train_rl
 from hiroc.sim import TaskEnv, load_init_states
+from hiroc.sim.init_states import TRAINING_STREAMS, training_seed
 from hiroc.tokenizer import ActionTokenizer
-from hiroc.train import ExecutorSftConfig, PlannerSftConfig, train_executor, train_planner
+from hiroc.train import (
+    ExecutorSftConfig,
+    PlannerSftConfig,
+    planner_dagger,
+    train_executor,
+    train_planner,
+)
 from hiroc.train.loop import load_checkpoint
 from hiroc.train.trained import load_executor, load_planner
 
@@ -137,14 +145,82 @@ def test_fewer_actions_per_call_and_sampled_init_states(runs):
 
 
 def test_rl_groups_never_start_from_an_evaluation_state():
+    """RL groups, and every other training stream (the planner's DAgger rollouts), start from
+    object poses that none of the 50 fixed evaluation states has."""
     cfg = _cfg(num_envs=8, group_size=2)
     world = TaskEnv("spatial", 0)
     fixed = [world.reset(init_state=i)["object_poses"][:, :3] for i in range(50)]
     seeds = [k for t, k in batch_groups("spatial", cfg, TASKS, 0, 0, 1) if t == 0]
-    for k in seeds:
+    streams = [training_seed("spatial", 0, i, s) for s in TRAINING_STREAMS for i in range(3)]
+    assert len(set(streams)) == len(streams)
+    for k in seeds + streams:
         poses = world.reset(seed=k)["object_poses"][:, :3]
         assert min(np.abs(poses - f).max() for f in fixed) > 1e-3
     assert load_init_states("spatial", 0).shape[0] == 50
+
+
+def test_rollouts_record_every_planner_query(runs):
+    ex, pl = load_executor(runs / "subgoal"), load_planner(runs / "planner")
+    cfg = _cfg()
+    worker = RolloutWorker("spatial", ex, pl, cfg)
+    r = worker.collect([0, 1, 1], init_seeds=[5, 6, 7], seed=3, plan_queries=True)
+    asked = [(i, c) for i in range(3) for c in range(0, r.calls[i], cfg.replan_every)]
+    assert [(q.episode, q.call) for q in r.plan_queries] == sorted(asked, key=lambda x: x[::-1])
+    plans = [TaskEnv("spatial", t).spec.subgoals for t in (0, 1, 1)]
+    for q in r.plan_queries:
+        assert q.said == r.texts[q.episode][q.call]  # what the executor was given
+        assert q.tracked in (*plans[q.episode], "")
+        assert q.views.shape == (2, 32, 32, 3)
+        np.testing.assert_array_equal(q.views[0], r.agentview[q.episode, q.call])
+    # the first query of an episode has no previous subgoal; a later one has the last one said
+    first = [q for q in r.plan_queries if q.call == 0]
+    assert all(q.tracked == plans[q.episode][0] for q in first)
+    oracle = RolloutWorker("spatial", ex, ORACLE, cfg).collect(
+        [0], init_seeds=[5], seed=3, plan_queries=True
+    )
+    assert all(q.said == q.tracked for q in oracle.plan_queries)
+    with pytest.raises(ValueError, match="needs a planner"):
+        RolloutWorker("spatial", ex, None, _cfg(variant="no-planner")).collect(
+            [0], init_seeds=[5], plan_queries=True
+        )
+
+
+def test_the_planner_refines_on_its_own_rollouts(runs, tmp_path, monkeypatch):
+    ex, pl = load_executor(runs / "subgoal"), load_planner(runs / "planner")
+    data = runs / "data"
+    demos = [
+        s for t in (0, 1) for s in planner_samples(load_task_demos(task_path(data, "spatial", t)))
+    ]
+    sft = PlannerSftConfig(model=PlannerConfig(**SMALL), steps=2, batch_size=8)
+    dagger = planner_dagger.DaggerSettings(rounds=2, episodes=3, steps=2)
+    out = tmp_path / "dagger"
+    refined = planner_dagger.refine_planner(
+        "spatial", ex, pl, demos, sft, _cfg(), TASKS, dagger, out
+    )
+    rounds = json.loads((out / "rounds.json").read_text())
+    assert [r["round"] for r in rounds] == [0, 1]
+    assert all(r["episodes"] == 3 and r["queries"] > 0 for r in rounds)
+    assert all(0 <= r["closed_loop_accuracy"] <= 1 for r in rounds)
+    samples, _ = planner_dagger._load_round(out / "rounds" / "1" / "queries.npz")
+    plans = {s for t in TASKS for s in TaskEnv("spatial", t).spec.subgoals}
+    assert {s.label for s in samples} <= plans  # labelled by the tracker
+    # round 1 starts where round 0's init states end, in the planner's own stream
+    assert f"/{training_seed('spatial', 1, 2, 'planner')}" in {
+        s.episode[s.episode.rindex("/"):] for s in samples
+    }  # fmt: skip
+    # fine-tuned from the SFT planner: its weights moved, and the loaded folder is the last round
+    before, after = pl.model.state_dict(), refined.model.state_dict()
+    assert any(not torch.equal(before[k], after[k]) for k in before)
+    last = load_planner(out / "rounds" / "1").model.state_dict()
+    assert all(torch.equal(last[k], after[k]) for k in last)
+    # a rerun reads every round back: no rollout, the same planner
+    monkeypatch.setattr(planner_dagger, "query_samples", lambda *a, **k: pytest.fail("rolled out"))
+    again = planner_dagger.refine_planner(
+        "spatial", ex, pl, demos, sft, _cfg(), TASKS, dagger, out
+    ).model.state_dict()
+    assert all(torch.equal(again[k], after[k]) for k in again)
+    with pytest.raises(ValueError, match="rounds must be a positive integer"):
+        planner_dagger.DaggerSettings(rounds=0)
 
 
 def test_a_short_batch_and_greedy_evaluation(runs):

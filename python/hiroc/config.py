@@ -44,6 +44,13 @@ MOVED = {
     "run.videos": "eval.videos",
     "rl.task_ids": "run.task_ids",
 }
+# settings added since, with the value that does what an older hiroc did (a run folder it made
+# records none of them)
+ADDED = {
+    "run.planner_dagger_rounds": 0,
+    "run.planner_dagger_episodes": 64,
+    "run.planner_dagger_steps": 300,
+}
 
 
 def _build(cls, values: dict, where: str):
@@ -108,10 +115,21 @@ class RunConfig:
     camera_size: int = 128
     task_ids: list[int] = field(default_factory=lambda: list(range(_core.TASKS_PER_SUITE)))
     planner_cv_folds: int = 5  # 0: skip the cross-validation
+    # the planner's on-policy refinement after the executor's SFT (hiroc.train.planner_dagger):
+    # rounds of rollouts of the system, labelled by the tracker, then fine-tuning; 0: none
+    planner_dagger_rounds: int = 0
+    planner_dagger_episodes: int = 64  # rollouts per round, over the tasks
+    planner_dagger_steps: int = 300  # fine-tuning steps per round
 
     def __post_init__(self) -> None:
         if self.demos_per_task < 1 or self.camera_size < 16:
             raise ValueError("run: demos_per_task must be >= 1 and camera_size >= 16")
+        if self.planner_dagger_rounds < 0:
+            raise ValueError(
+                f"run: planner_dagger_rounds must be >= 0, got {self.planner_dagger_rounds}"
+            )
+        if self.planner_dagger_episodes < 1 or self.planner_dagger_steps < 1:
+            raise ValueError("run: planner_dagger_episodes and planner_dagger_steps must be >= 1")
         last = _core.TASKS_PER_SUITE - 1
         if not self.task_ids or any(not 0 <= t <= last for t in self.task_ids):
             raise ValueError(f"run: task_ids must be ids in 0..{last}, got {self.task_ids}")

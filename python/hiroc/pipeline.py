@@ -5,6 +5,8 @@
     planner       planner SFT (Eq. 1)                                 RUN/planner/
     planner_cv    5-fold cross-validation of the planner (Table 2)   RUN/planner_cv.json
     executor      executor alignment SFT on subgoal text (Eq. 2)      RUN/executor/
+    planner_dagger the planner refined on the system's own rollouts    RUN/planner_dagger/
+                  (DAgger; when run.planner_dagger_rounds > 0)
     rl            hierarchical GRPO with the planner in the loop      RUN/rl/
     eval          LIBERO protocol before (executor) and after RL      RUN/eval/
                   (system), and the LIBERO-Plus perturbations
@@ -39,6 +41,7 @@ STAGES = (
     "planner",
     "planner_cv",
     "executor",
+    "planner_dagger",
     "rl",
     "eval",
     "media",
@@ -257,6 +260,53 @@ class Run:
         losses = self.train_executor(cond, progress)
         return f"{cond}-conditioned, loss {losses[0]:.3f} -> {losses[-1]:.3f}"
 
+    @property
+    def planner_folder(self) -> Path:
+        """The planner the loop runs: RUN/planner_dagger once refined on-policy (the run's
+        planner_dagger_rounds), else the SFT'd one in RUN/planner."""
+        return self.out / ("planner_dagger" if self.run.planner_dagger_rounds else "planner")
+
+    def loop_planner(self):
+        """The planner the loop runs (`planner_folder`), refined first if the run asks for it
+        and stopped before (`--until executor`)."""
+        from hiroc.train.trained import load_planner
+
+        if self.run.planner_dagger_rounds and not self.done("planner_dagger"):
+            self.execute(until="planner_dagger")
+        return load_planner(self.planner_folder)
+
+    def _stage_planner_dagger(self, progress: Progress) -> str:
+        from hiroc.train.planner_dagger import DaggerSettings, refine_planner
+        from hiroc.train.trained import load_executor, load_planner
+
+        rounds = self.run.planner_dagger_rounds
+        if rounds == 0:
+            return "skipped (planner_dagger_rounds: 0)"
+        if not self.rl.uses_planner:
+            return f"skipped (the {self.rl.variant} variant runs no planner)"
+        settings = DaggerSettings(
+            rounds, self.run.planner_dagger_episodes, self.run.planner_dagger_steps
+        )
+        notes = []
+
+        def log(message: str) -> None:
+            notes.append(message)
+            progress("planner_dagger", len(notes), rounds)
+
+        refine_planner(
+            self.suite,
+            load_executor(self.out / "executor"),
+            load_planner(self.out / "planner"),
+            self._plan_samples(),
+            self.planner_cfg,
+            self.rl,
+            self.run.task_ids,
+            settings,
+            self.out / "planner_dagger",
+            log=log,
+        )
+        return "; ".join(notes)
+
     def executor_folder(self, conditioning: str) -> Path:
         """Where the SFT'd executor of a conditioning lives: RUN/executor for the one the
         run's variant starts from, RUN/executor_flat or RUN/executor_subgoal for the other."""
@@ -285,9 +335,9 @@ class Run:
 
     def models(self, executor_dir: Path):
         """The executor in `executor_dir` and, when the variant uses one, the planner."""
-        from hiroc.train.trained import load_executor, load_planner
+        from hiroc.train.trained import load_executor
 
-        planner = load_planner(self.out / "planner") if self.rl.uses_planner else None
+        planner = self.loop_planner() if self.rl.uses_planner else None
         return load_executor(executor_dir), planner
 
     def _stage_rl(self, progress: Progress) -> str:
@@ -400,8 +450,14 @@ def _upgrade(config: dict) -> None:
     """A run.json of an older hiroc, in place: a setting that has since moved section (MOVED)
     is dropped where the run records its new place with the same value, or does not record that
     section (eval, which a run's identity leaves out); a moved setting that disagrees stays, so
-    the check names it."""
-    from hiroc.config import MOVED
+    the check names it. A setting added since (ADDED) is filled in with the value that does
+    what the older hiroc did."""
+    from hiroc.config import ADDED, MOVED
+
+    for name, value in ADDED.items():
+        section, key = name.split(".")
+        if section in config:
+            config[section].setdefault(key, value)
 
     for old, new in MOVED.items():
         (section, key), (new_section, new_key) = old.split("."), new.split(".")

@@ -161,7 +161,7 @@ def run_folders(run_dir: str | os.PathLike) -> tuple[Path, Path | None, int]:
     run = Run.open(run_dir)  # the preset with the run's overrides (its replan_every included)
     out, rl = run.out, run.rl
     executor = out / "rl" if (out / "rl" / "checkpoint").is_dir() else out / "executor"
-    return executor, out / "planner" if rl.uses_planner else None, rl.replan_every
+    return executor, run.planner_folder if rl.uses_planner else None, rl.replan_every
 
 
 class _Stats:

@@ -19,7 +19,9 @@ Recorded per trajectory i (the quantities of the paper's advantage):
     L_i  length in policy calls (the unit the RL config fixes for the weights)
 and per call: both frames, proprio, the conditioning text, the sampled action bins, their
 log-probs at the sampling temperature, which of the chunk's actions ran, and the subgoals
-completed during the call.
+completed during the call. With `plan_queries`, also every planner query: the frames and prompt
+it read, what it said, and the tracker's subgoal at that moment (the planner's on-policy data,
+`hiroc.train.planner_dagger`).
 """
 
 from __future__ import annotations
@@ -40,6 +42,19 @@ from hiroc.rl.config import RlConfig
 
 ORACLE = "oracle"  # in place of a planner: the tracker's current subgoal (an upper bound)
 NOOP = np.array([0, 0, 0, 0, 0, 0, -1], np.float64)  # LIBERO's dummy action: stay, gripper open
+
+
+@dataclass
+class PlanQuery:
+    """One planner query of a rollout: what the planner read and said, and what the tracker
+    (which knows the true progress) had as the current subgoal."""
+
+    episode: int  # the trajectory's index in the rollout
+    call: int
+    views: np.ndarray  # (cameras, H, W, 3) uint8, PLANNER_CAMERAS
+    prompt: str
+    said: str
+    tracked: str  # "" once every subgoal is done
 
 
 @dataclass
@@ -66,6 +81,7 @@ class Rollout:
     timings: dict[str, float] = field(default_factory=dict)  # seconds: env, planner, executor
     frames: np.ndarray | None = None  # (N, steps, H, W, 3) agentview every env step (video=True)
     captions: list[list[str]] | None = None  # the conditioning text of every frame
+    plan_queries: list[PlanQuery] | None = None  # every planner query (plan_queries=True)
 
     @property
     def num_trajectories(self) -> int:
@@ -122,9 +138,10 @@ class _Episodes:
         self.success = np.zeros(n, bool)
         self.steps = np.zeros(n, np.int64)
         self.done_count = np.zeros(n, np.int64)
-        self.tracked = list(info["subgoal"][:n])
+        self.tracked = [t or "" for t in info["subgoal"][:n]]
         self.text = list(instructions)  # the executor's conditioning text
         self.issued: list[list[str]] = [[] for _ in range(n)]
+        self.queries: list[PlanQuery] | None = None  # kept when collect is asked for them
 
     def live(self) -> np.ndarray:
         return np.flatnonzero(self.alive[: self.n])
@@ -187,13 +204,17 @@ class RolloutWorker:
         greedy: bool = False,
         record: bool = True,
         video: bool = False,
+        plan_queries: bool = False,
     ) -> Rollout:
         """One episode per task, starting from fixed init state `init_states[i]` or from a
         state sampled with `init_seeds[i]` (give one of the two), at most num_envs episodes.
         Actions are sampled with a generator seeded by `seed` (greedy: the argmax bins, as
         evaluation does). `record` keeps what the update needs; `video` every env step's
-        agentview frame and caption."""
+        agentview frame and caption; `plan_queries` every planner query (PlanQuery)."""
+        if plan_queries and self.planner is None:
+            raise ValueError("plan_queries needs a planner (or ORACLE) in the loop")
         ep = self._begin(task_ids, init_states, init_seeds)
+        ep.queries = [] if plan_queries else None
         calls = self.max_calls()
         self.timings = {"env": 0.0, "planner": 0.0, "executor": 0.0}
         gen = torch.Generator().manual_seed(int(seed))
@@ -211,7 +232,7 @@ class RolloutWorker:
             if idx.size == 0:
                 break
             if self.planner is not None and c % self.cfg.replan_every == 0:
-                self._plan(ep, idx)
+                self._plan(ep, idx, c)
             inputs, out = self._act(ep, idx, greedy, gen)
             before = ep.done_count[idx] + ep.success[idx]
             executed[idx, c] = self._execute(ep, idx, out["actions"], videos)
@@ -242,6 +263,7 @@ class RolloutWorker:
             timings=dict(self.timings),
             frames=videos.frames if videos else None,
             captions=videos.captions if videos else None,
+            plan_queries=ep.queries,
             **(recorder.arrays if recorder else {}),
         )
 
@@ -292,21 +314,24 @@ class RolloutWorker:
                 last = k == self.cfg.num_noop - 1
                 self._step(ep, noop, last or videos is not None, videos, blank)
 
-    def _plan(self, ep: _Episodes, idx: np.ndarray) -> None:
+    def _plan(self, ep: _Episodes, idx: np.ndarray, call: int) -> None:
         t0 = time.perf_counter()
+        prompts = [
+            planner_prompt(self.pool.instructions[i], ep.issued[i][-1] if ep.issued[i] else None)
+            for i in idx
+        ]
+        views = np.stack([ep.obs[f"{cam}_image"][idx] for cam in PLANNER_CAMERAS], 1)
         if self.planner == ORACLE:
             said = [ep.tracked[i] for i in idx]
         else:
-            prompts = [
-                planner_prompt(
-                    self.pool.instructions[i], ep.issued[i][-1] if ep.issued[i] else None
-                )
-                for i in idx
-            ]
-            views = torch.as_tensor(
-                np.stack([ep.obs[f"{cam}_image"][idx] for cam in PLANNER_CAMERAS], 1)
+            said = self.planner.model.generate(
+                torch.as_tensor(views), prompts, self.planner.tokenizer
             )
-            said = self.planner.model.generate(views, prompts, self.planner.tokenizer)
+        if ep.queries is not None:
+            ep.queries += [
+                PlanQuery(int(i), call, views[j], prompts[j], said[j], ep.tracked[i])
+                for j, i in enumerate(idx)
+            ]
         for i, text in zip(idx, said):
             ep.text[i] = text
             if not ep.issued[i] or ep.issued[i][-1] != text:

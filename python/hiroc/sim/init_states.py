@@ -54,16 +54,17 @@ def state_seed(suite: str, task_id: int, index: int, base_seed: int = 0, attempt
     return int(np.random.SeedSequence(key + [int(attempt)]).generate_state(1, np.uint64)[0])
 
 
-# Training never starts from an evaluation state. Demos and RL groups draw fresh init states from
-# the task's init distribution, each from a seed of its own stream; the fixed states' seeds hash a
-# five-number key, these a four-number key led by the stream's tag, so the two sets never share a
-# seed (and a test checks that the object poses differ too).
-TRAINING_STREAMS = {"demos": 1, "rl": 2}
+# Training never starts from an evaluation state. Demos, RL groups and the planner's on-policy
+# rollouts (hiroc.train.planner_dagger) draw fresh init states from the task's init distribution,
+# each from a seed of its own stream; the fixed states' seeds hash a five-number key, these a
+# four-number key led by the stream's tag, so the two sets never share a seed (and a test checks
+# that the object poses differ too).
+TRAINING_STREAMS = {"demos": 1, "rl": 2, "planner": 3}
 
 
 def training_seed(suite: str, task_id: int, index: int, stream: str) -> int:
-    """The sampler seed of training init state `index` of a task in `stream` ("demos" or "rl"),
-    a 62-bit integer (the range the env pool takes)."""
+    """The sampler seed of training init state `index` of a task in `stream` (one of
+    TRAINING_STREAMS), a 62-bit integer (the range the env pool takes)."""
     if stream not in TRAINING_STREAMS:
         raise ValueError(f"stream must be one of {', '.join(TRAINING_STREAMS)}, got {stream!r}")
     key = [TRAINING_STREAMS[stream], SUITES.index(normalize_suite(suite)), int(task_id), int(index)]

@@ -44,8 +44,10 @@ def train_planner(
     checkpoint_every: int = CHECKPOINT_EVERY,
     progress: Callable[[int, float], None] | None = None,
     device: str = "cpu",
+    init: PlannerModel | None = None,
 ) -> tuple[PlannerModel, TextTokenizer, list[float]]:
-    """Trains a planner on `samples` (resuming from `run_dir`'s checkpoint if there is one);
+    """Trains a planner on `samples` (resuming from `run_dir`'s checkpoint if there is one),
+    from a fresh model or, fine-tuning, from `init`'s weights (give its tokenizer too);
     returns it, its tokenizer and every step's loss."""
     cfg = cfg or PlannerSftConfig()
     if not samples:
@@ -53,6 +55,8 @@ def train_planner(
     tok = tokenizer or TextTokenizer.train()
     torch.manual_seed(cfg.seed)
     model = PlannerModel(cfg.model, tok.vocab_size)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
     images = np.stack([s.image for s in samples])
 
     def make_batch(rng: np.random.Generator) -> dict:

@@ -30,6 +30,11 @@ run:
   demos_per_task: 50
   camera_size: 64
   planner_cv_folds: 0  # measured on its own: experiments/planner_accuracy.py
+  # the planner refined on the executor's own rollouts (DAgger, docs/run.md); on two tiny Goal
+  # tasks, three rounds took greedy success from 58% to 64% (the oracle subgoal's: 70%)
+  planner_dagger_rounds: 2
+  planner_dagger_episodes: 128
+  planner_dagger_steps: 300
 eval:
   trials: 50
   perturbations: [camera:3, robot_init:3, language:3, light:3, background:3, sensor_noise:3, layout:3]
