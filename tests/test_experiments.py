@@ -109,3 +109,26 @@ def test_imitation_reports_the_three_policies(tmp_path, micro_preset):
     assert set(spatial["results"]) == {"hiroc", "sft-planner", "oracle", "flat"}
     assert [r["round"] for r in spatial["dagger"]] == [0]
     assert "closed-loop accuracy" in page
+
+
+@pytest.mark.slow
+def test_planner_dagger_measures_the_refined_planner_against_the_sft_one(tmp_path, micro_preset):
+    run = tmp_path / "run"
+    argv = ["run", "--suite", "spatial", "--preset", str(micro_preset), "--out", str(run)]
+    assert main([*argv, "--until", "executor"]) == 0
+    res = tmp_path / "res"
+    args = [
+        "--run", str(run), "--name", "dag", "--rounds", "1", "--episodes", "2", "--steps", "2",
+        "--trials", "1", "--results", str(res),
+    ]  # fmt: skip
+    out = run_script("planner_dagger.py", *args)
+    assert "| SFT planner |" in out and "| refined, seed 0 |" in out and "| oracle" in out
+    summary = json.loads((res / "dag.json").read_text())
+    (rounds,) = summary["refined"]["0"]["rounds"]
+    assert rounds["episodes"] == 2 and rounds["queries"] > 0
+    assert (run / "dagger" / "dag" / "s0" / "checkpoint").exists()
+    page = (res / "dag.md").read_text()
+    assert "McNemar" in page and "--rounds 1" in page
+    before = (run / "dagger" / "dag" / "s0" / "eval.json").read_text()
+    run_script("planner_dagger.py", *args)  # a rerun reads every result back
+    assert (run / "dagger" / "dag" / "s0" / "eval.json").read_text() == before
