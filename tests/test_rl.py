@@ -219,6 +219,9 @@ def test_the_planner_refines_on_its_own_rollouts(runs, tmp_path, monkeypatch):
         "spatial", ex, pl, demos, sft, _cfg(), TASKS, dagger, out
     ).model.state_dict()
     assert all(torch.equal(again[k], after[k]) for k in again)
+    other = dataclasses.replace(dagger, episodes=4)
+    with pytest.raises(ValueError, match="ran 3 episodes, not 4"):
+        planner_dagger.refine_planner("spatial", ex, pl, demos, sft, _cfg(), TASKS, other, out)
     with pytest.raises(ValueError, match="rounds must be a positive integer"):
         planner_dagger.DaggerSettings(rounds=0)
 

@@ -146,6 +146,11 @@ def refine_planner(
         folder = out / "rounds" / str(k)
         if (folder / "queries.npz").is_file():
             samples, stats = _load_round(folder / "queries.npz")
+            if stats["episodes"] != dagger.episodes:
+                raise ValueError(
+                    f"{folder}: this round ran {stats['episodes']} episodes, not "
+                    f"{dagger.episodes}; refine into another folder for other settings"
+                )
         else:
             per_task = math.ceil(dagger.episodes / len(task_ids))  # init states a round takes
             samples, stats = query_samples(
