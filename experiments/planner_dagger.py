@@ -71,6 +71,7 @@ def main() -> int:
     p.add_argument("--tasks", nargs="+", type=int, help="task ids (default: the run's)")
     p.add_argument("--trials", type=int, default=50, help="fixed init states per task")
     p.add_argument("--results", default=str(ROOT / "docs" / "results"), help="results folder")
+    p.add_argument("--notes", help="a markdown file put under the tables (the reading of them)")
     args = p.parse_args()
 
     from hiroc.data import load_demo_set, planner_samples, task_path
@@ -149,6 +150,7 @@ def main() -> int:
         f"python experiments/planner_dagger.py --run RUN --name {args.name} --rounds "
         f"{args.rounds} --episodes {args.episodes} --steps {args.steps} --seeds "
         + " ".join(map(str, args.seeds))
+        + (f" --notes {args.notes}" if args.notes else "")
     )
     lines = [
         f"# {args.name}",
@@ -171,6 +173,7 @@ def main() -> int:
         "",
         *per_task,
         "",
+        *([Path(args.notes).read_text().rstrip("\n"), ""] if args.notes else []),
     ]
     results = Path(args.results)
     results.mkdir(parents=True, exist_ok=True)

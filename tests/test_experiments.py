@@ -117,9 +117,11 @@ def test_planner_dagger_measures_the_refined_planner_against_the_sft_one(tmp_pat
     argv = ["run", "--suite", "spatial", "--preset", str(micro_preset), "--out", str(run)]
     assert main([*argv, "--until", "executor"]) == 0
     res = tmp_path / "res"
+    notes = tmp_path / "notes.md"
+    notes.write_text("What the table shows.\n")
     args = [
         "--run", str(run), "--name", "dag", "--rounds", "1", "--episodes", "2", "--steps", "2",
-        "--trials", "1", "--results", str(res),
+        "--trials", "1", "--results", str(res), "--notes", str(notes),
     ]  # fmt: skip
     out = run_script("planner_dagger.py", *args)
     assert "| SFT planner |" in out and "| refined, seed 0 |" in out and "| oracle" in out
@@ -128,7 +130,7 @@ def test_planner_dagger_measures_the_refined_planner_against_the_sft_one(tmp_pat
     assert rounds["episodes"] == 2 and rounds["queries"] > 0
     assert (run / "dagger" / "dag" / "s0" / "checkpoint").exists()
     page = (res / "dag.md").read_text()
-    assert "McNemar" in page and "--rounds 1" in page
+    assert "McNemar" in page and "--rounds 1" in page and "What the table shows." in page
     before = (run / "dagger" / "dag" / "s0" / "eval.json").read_text()
     run_script("planner_dagger.py", *args)  # a rerun reads every result back
     assert (run / "dagger" / "dag" / "s0" / "eval.json").read_text() == before

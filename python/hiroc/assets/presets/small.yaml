@@ -30,8 +30,9 @@ run:
   demos_per_task: 50
   camera_size: 64
   planner_cv_folds: 0  # measured on its own: experiments/planner_accuracy.py
-  # the planner refined on the executor's own rollouts (DAgger, docs/run.md); on two tiny Goal
-  # tasks, three rounds took greedy success from 58% to 64% (the oracle subgoal's: 70%)
+  # the planner refined on the system's own rollouts (DAgger, docs/run.md): on two tiny Goal
+  # tasks three rounds took greedy success from 58% to 66% and 63% (the oracle subgoal's: 70%;
+  # docs/results/dagger_goal_tiny.md); not yet measured at this size
   planner_dagger_rounds: 2
   planner_dagger_episodes: 128
   planner_dagger_steps: 300
