@@ -152,6 +152,10 @@ def test_a_run_folder_serves_its_rl_executor_and_planner(runs, tmp_path):
         (run / "run.json").write_text(json.dumps({**settings, "stages": {}}))
 
     shutil.copytree(runs / "executor", run / "executor")
+    shutil.copytree(runs / "planner", run / "planner")
+    record("hiroc", ["rl.replan_every=4", "run.planner_dagger_rounds=1"])
+    with pytest.raises(ValueError, match="planner_dagger stage has not run yet"):
+        run_folders(run)  # the refined planner the loop runs is not there yet
     record("hiroc", ["rl.replan_every=4"])
     executor, planner, replan_every = run_folders(run)
     assert (executor, planner) == (run / "executor", run / "planner")

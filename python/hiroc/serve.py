@@ -161,7 +161,15 @@ def run_folders(run_dir: str | os.PathLike) -> tuple[Path, Path | None, int]:
     run = Run.open(run_dir)  # the preset with the run's overrides (its replan_every included)
     out, rl = run.out, run.rl
     executor = out / "rl" if (out / "rl" / "checkpoint").is_dir() else out / "executor"
-    return executor, run.planner_folder if rl.uses_planner else None, rl.replan_every
+    planner = run.planner_folder if rl.uses_planner else None
+    for folder in (executor, planner):  # each folder is named after the stage that writes it
+        if folder is not None and not (folder / "checkpoint").is_dir():
+            raise ValueError(
+                f"{run_dir}: its {folder.name} stage has not run yet, so there is no "
+                f"{folder.name} to serve; resume the run first (the `hiroc run` command that "
+                f"made it, with --until {folder.name})"
+            )
+    return executor, planner, rl.replan_every
 
 
 class _Stats:

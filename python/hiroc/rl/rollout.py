@@ -316,11 +316,16 @@ class RolloutWorker:
 
     def _plan(self, ep: _Episodes, idx: np.ndarray, call: int) -> None:
         t0 = time.perf_counter()
-        prompts = [
-            planner_prompt(self.pool.instructions[i], ep.issued[i][-1] if ep.issued[i] else None)
-            for i in idx
-        ]
-        views = np.stack([ep.obs[f"{cam}_image"][idx] for cam in PLANNER_CAMERAS], 1)
+        # The ORACLE reads neither the prompt nor the frames: build them only for a model or a
+        # recorded query.
+        if self.planner != ORACLE or ep.queries is not None:
+            prompts = [
+                planner_prompt(
+                    self.pool.instructions[i], ep.issued[i][-1] if ep.issued[i] else None
+                )
+                for i in idx
+            ]
+            views = np.stack([ep.obs[f"{cam}_image"][idx] for cam in PLANNER_CAMERAS], 1)
         if self.planner == ORACLE:
             said = [ep.tracked[i] for i in idx]
         else:
