@@ -146,6 +146,33 @@ def per_task(suite: str, s: dict) -> list[str]:
     return rows
 
 
+PAIRS = (  # (a, b, what a against b measures), on the same episodes
+    ("hiroc", "sft-planner", "the planner's on-policy refinement"),
+    ("oracle", "hiroc", "the planner's cost"),
+    ("flat", "oracle", "the instruction against the oracle subgoal"),
+)
+
+
+def paired_lines(suites: dict[str, dict]) -> list[str]:
+    """Exact McNemar tests of the policies measured on the same init states."""
+    from hiroc.evaluation import episode_outcomes
+    from hiroc.utils.stats import mcnemar
+
+    lines = []
+    for suite, s in suites.items():
+        r = s["results"]
+        for a, b, what in PAIRS:
+            if a in r and b in r:
+                t = mcnemar(episode_outcomes(r[a]), episode_outcomes(r[b]))
+                verdict = "" if t["p_value"] < 0.05 else " (within noise)"
+                lines.append(
+                    f"- {suite}, {a} against {b} ({what}): {t['only_a']} episodes only {a} "
+                    f"solves, {t['only_b']} only {b}; exact McNemar p = {t['p_value']:.2g}"
+                    f"{verdict}"
+                )
+    return lines + [""] if lines else []
+
+
 def dagger_lines(suites: dict[str, dict]) -> list[str]:
     """The planner's closed-loop accuracy (its queries that matched the tracker) per round of
     its on-policy refinement, for the suites that had one."""
@@ -179,6 +206,7 @@ def main() -> int:
         default=[n for n, _, _ in POLICIES], help="which of the three to train and evaluate",
     )  # fmt: skip
     p.add_argument("--results", default=str(ROOT / "docs" / "results"))
+    p.add_argument("--notes", help="a markdown file put under the tables (the reading of them)")
     args = p.parse_args()
     results_json = Path(args.results) / f"{args.name}.json"
     # suites measured by earlier invocations stay on the page
@@ -204,16 +232,20 @@ def main() -> int:
             "states only (docs/method.md).",
             "",
             f"    python experiments/imitation.py --suites {' '.join(suites)} "
-            f"--preset {args.preset} --name {args.name}",
+            f"--preset {args.preset} --name {args.name}"
+            + (f" --notes {args.notes}" if args.notes else ""),
             "",
             f"Preset `{args.preset}`; machine: {describe(f'torch {torch.__version__}')}.",
             "",
             *table(suites),
             "",
+            *paired_lines(suites),
             *dagger_lines(suites),
         ]
         for name, s in suites.items():
             lines += per_task(name, s) + [""]
+        if args.notes:
+            lines += [Path(args.notes).read_text().rstrip("\n"), ""]
         (results / f"{args.name}.md").write_text("\n".join(lines))
     print("\n".join(table(suites)))
     return 0

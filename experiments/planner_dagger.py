@@ -52,10 +52,6 @@ def cached(path: Path, make) -> dict:
     return json.loads(path.read_text())
 
 
-def episodes(res: dict) -> list[bool]:
-    return [e for t in sorted(res["tasks"], key=lambda t: t["task_id"]) for e in t["episodes"]]
-
-
 def cell(res: dict, task: int) -> str:
     return next(f"{x['successes']}/{x['trials']}" for x in res["tasks"] if x["task_id"] == task)
 
@@ -75,7 +71,7 @@ def main() -> int:
     args = p.parse_args()
 
     from hiroc.data import load_demo_set, planner_samples, task_path
-    from hiroc.evaluation import evaluate_policy
+    from hiroc.evaluation import episode_outcomes, evaluate_policy
     from hiroc.rl.rollout import ORACLE
     from hiroc.train.planner_dagger import DaggerSettings, refine_planner
     from hiroc.train.trained import load_executor, load_planner
@@ -114,30 +110,31 @@ def main() -> int:
             "eval": res,
             "rounds": read_json(folder / "rounds.json"),
             "dagger_seconds": json.loads(timing.read_text())["seconds"],
-            "mcnemar": mcnemar(episodes(res), episodes(sft)),
+            "mcnemar": mcnemar(episode_outcomes(res), episode_outcomes(sft)),
         }
         print(f"seed {seed}: {100 * res['average']:.1f}% (SFT planner "
               f"{100 * sft['average']:.1f}%)", flush=True)  # fmt: skip
 
-    n = len(episodes(sft))
+    n = len(episode_outcomes(sft))
+
+    def rate(res: dict) -> str:
+        return rate_with_interval(sum(episode_outcomes(res)), n)
+
     rows = [
         "| planner in the loop | greedy success | only this / only SFT planner | McNemar p "
         "| closed-loop accuracy per round | DAgger min |",
         "|---|---:|---:|---:|---:|---:|",
-        f"| SFT planner | {rate_with_interval(sum(episodes(sft)), n)} | - | - | - | - |",
+        f"| SFT planner | {rate(sft)} | - | - | - | - |",
     ]
     for seed, r in refined.items():
         test = r["mcnemar"]
         accuracy = " -> ".join(f"{100 * x['closed_loop_accuracy']:.0f}%" for x in r["rounds"])
         rows.append(
-            f"| refined, seed {seed} | {rate_with_interval(sum(episodes(r['eval'])), n)} | "
+            f"| refined, seed {seed} | {rate(r['eval'])} | "
             f"{test['only_a']} / {test['only_b']} | {test['p_value']:.2g} | {accuracy} | "
             f"{r['dagger_seconds'] / 60:.0f} |"
         )
-    rows.append(
-        f"| oracle subgoal (the tracker's) | {rate_with_interval(sum(episodes(oracle)), n)} "
-        "| - | - | - | - |"
-    )
+    rows.append(f"| oracle subgoal (the tracker's) | {rate(oracle)} | - | - | - | - |")
     per_task = ["| task | SFT planner | " + " | ".join(f"seed {s}" for s in refined)
                 + " | oracle |", "|---|---:|" + "---:|" * len(refined) + "---:|"]  # fmt: skip
     for t in tasks:

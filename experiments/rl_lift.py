@@ -63,10 +63,6 @@ def evaluation(path: Path, run, executor_dir: Path, cfg, tasks, trials: int) -> 
     return res
 
 
-def episodes(res: dict) -> list[bool]:
-    return [e for t in sorted(res["tasks"], key=lambda t: t["task_id"]) for e in t["episodes"]]
-
-
 # the 97.5% quantile of Student's t by degrees of freedom (2..6 seeds); more seeds: normal
 T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571}
 
@@ -95,6 +91,7 @@ def main() -> int:
     p.add_argument("--notes", help="a markdown file put under the table (the reading of it)")
     args = p.parse_args()
 
+    from hiroc.evaluation import episode_outcomes
     from hiroc.pipeline import Run
     from hiroc.rl.trainer import train_rl
     from hiroc.train.loop import read_trainer_json
@@ -136,14 +133,14 @@ def main() -> int:
             if not timing.exists():  # the first invocation's time, not a resume's
                 timing.write_text(json.dumps({"seconds": seconds}))
             final = evaluation(folder / "eval.json", run, folder, seeded, tasks, args.trials)
-            test = mcnemar(episodes(start), episodes(final))
+            test = mcnemar(episode_outcomes(start), episode_outcomes(final))
             out["runs"][f"{label}_s{seed}"] = {
                 "label": label, "variant": variant, "seed": seed, "start": start_key,
                 "settings": overrides, "history": history, "eval": final, "mcnemar": test,
                 "rl_seconds": json.loads(timing.read_text())["seconds"],
             }  # fmt: skip
-            k, n0 = sum(episodes(final)), sum(episodes(start))
-            print(f"{label} seed {seed}: {k}/{len(episodes(final))} (start {n0}), "
+            k, n0 = sum(episode_outcomes(final)), sum(episode_outcomes(start))
+            print(f"{label} seed {seed}: {k}/{len(episode_outcomes(final))} (start {n0}), "
                   f"McNemar p = {test['p_value']:.3g}", flush=True)  # fmt: skip
             work.mkdir(parents=True, exist_ok=True)
             (work / "summary.json").write_text(json.dumps(out))
@@ -162,11 +159,11 @@ def main() -> int:
             (r for r in out["runs"].values() if r["label"] == label), key=lambda r: r["seed"]
         )
         start = out["starts"][rs[0]["start"]]
-        s_eps = episodes(start)
+        s_eps = episode_outcomes(start)
         n = len(s_eps)
-        lifts = [100 * (sum(episodes(r["eval"])) - sum(s_eps)) / n for r in rs]
+        lifts = [100 * (sum(episode_outcomes(r["eval"])) - sum(s_eps)) / n for r in rs]
         lo, hi = t_interval(lifts)
-        per_seed = ", ".join(rate_with_interval(sum(episodes(r["eval"])), n) for r in rs)
+        per_seed = ", ".join(rate_with_interval(sum(episode_outcomes(r["eval"])), n) for r in rs)
         ps = ", ".join(f"{r['mcnemar']['p_value']:.2g}" for r in rs)
         sampled = ", ".join(f"{100 * r['eval']['sampled_average']:.1f}" for r in rs)
         steps = ", ".join(str(r["history"][-1]["env_steps"]) for r in rs)
@@ -195,8 +192,8 @@ def main() -> int:
         for r in (r for r in out["runs"].values() if r["label"] == label):
             twin = next((h for h in base if h["seed"] == r["seed"]), None)
             if twin is not None:
-                a += episodes(r["eval"])
-                b += episodes(twin["eval"])
+                a += episode_outcomes(r["eval"])
+                b += episode_outcomes(twin["eval"])
         if a:
             test = mcnemar(b, a)
             vs.append(f"| {label} | {test['only_b']} | {test['only_a']} | {test['p_value']:.2g} |")

@@ -96,11 +96,15 @@ def test_rl_lift_pairs_every_run_with_its_start(tmp_path, micro_preset):
 @pytest.mark.slow
 def test_imitation_reports_the_three_policies(tmp_path, micro_preset):
     res = tmp_path / "res"
+    notes = tmp_path / "notes.md"
+    notes.write_text("What the table shows.\n")
     out = run_script(
         "imitation.py", "--suites", "spatial", "--preset", str(micro_preset), "--trials", "1",
         "--runs", str(tmp_path / "runs"), "--results", str(res), "--name", "imit",
+        "--notes", str(notes),
     )  # fmt: skip
     page = (res / "imit.md").read_text()
+    assert "What the table shows." in page and "--notes" in page
     for policy in ("hiroc", "SFT planner", "oracle", "flat"):
         assert policy in page, policy
     assert "spatial" in out and (res / "imit.json").is_file()
@@ -109,6 +113,7 @@ def test_imitation_reports_the_three_policies(tmp_path, micro_preset):
     assert set(spatial["results"]) == {"hiroc", "sft-planner", "oracle", "flat"}
     assert [r["round"] for r in spatial["dagger"]] == [0]
     assert "closed-loop accuracy" in page
+    assert "hiroc against sft-planner" in page and "exact McNemar p" in page
 
 
 @pytest.mark.slow

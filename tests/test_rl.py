@@ -17,7 +17,7 @@ from conftest import end_spawned_rank, start_spawned_rank
 from hiroc.cli import main
 from hiroc.config import load_preset
 from hiroc.data import ExecutorDataset, generate, load_task_demos, planner_samples, task_path
-from hiroc.evaluation import fixed_state_episodes
+from hiroc.evaluation import episode_outcomes, fixed_state_episodes
 from hiroc.models.executor import ExecutorConfig
 from hiroc.models.planner import PlannerConfig
 from hiroc.rl.config import VARIANTS, RlConfig
@@ -235,6 +235,11 @@ def test_a_short_batch_and_greedy_evaluation(runs):
     res = fixed_state_episodes(worker, [0, 1], trials=3)
     assert {t: v["trials"] for t, v in res.items()} == {0: 3, 1: 3}
     assert fixed_state_episodes(worker, [0, 1], trials=3) == res  # greedy: deterministic
+
+
+def test_episode_outcomes_pair_up_task_by_task():
+    tasks = [{"task_id": 3, "episodes": [True, False]}, {"task_id": 1, "episodes": [False]}]
+    assert episode_outcomes({"tasks": tasks}) == [False, True, False]  # task 1 first
 
 
 def _rollout(success, score, k, calls, group_size, c=3) -> Rollout:

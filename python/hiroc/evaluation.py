@@ -63,6 +63,12 @@ def fixed_state_episodes(
     return out
 
 
+def episode_outcomes(result: dict) -> list[bool]:
+    """Every episode's success in an evaluate_policy result, task by task in id order: two
+    results on the same tasks and init states pair up entry by entry (a McNemar test's input)."""
+    return [e for t in sorted(result["tasks"], key=lambda t: t["task_id"]) for e in t["episodes"]]
+
+
 def evaluate_policy(
     suite: str,
     executor: TrainedExecutor,
