@@ -44,6 +44,7 @@ def suite_run(suite: str, args) -> dict:
     from hiroc.evaluation import evaluate_policy
     from hiroc.pipeline import Run
     from hiroc.rl.rollout import ORACLE
+    from hiroc.train.loop import read_trainer_json
     from hiroc.train.trained import load_executor, load_planner
 
     out = Path(args.runs) / suite
@@ -56,10 +57,9 @@ def suite_run(suite: str, args) -> dict:
     log = lambda msg: print(f"[{suite}] {msg}", flush=True)  # noqa: E731
     run.execute(log=log, until="planner_dagger")
     stages = run.state["stages"]
-    seconds = {
-        "subgoal executor SFT": stages["executor"]["seconds"],
-        "planner SFT": stages["planner"]["seconds"],
-    }
+    # an SFT's training time summed over its invocations (train_seconds) where the run has it
+    sft = {k: stages[k].get("train_seconds", stages[k]["seconds"]) for k in ("executor", "planner")}
+    seconds = {"subgoal executor SFT": sft["executor"], "planner SFT": sft["planner"]}
     refined = run.planner_folder != out / "planner"
     if refined:
         seconds["planner DAgger"] = stages["planner_dagger"]["seconds"]
@@ -67,9 +67,13 @@ def suite_run(suite: str, args) -> dict:
         flat_state = out / "executor_flat" / "sft_seconds.json"
         t0 = time.perf_counter()
         run.train_executor("instruction")
-        if not flat_state.exists():  # the first invocation's time, not a resume's
+        # the first invocation's time: what checkpoints made before train_seconds give
+        if not flat_state.exists():
             flat_state.write_text(json.dumps({"seconds": time.perf_counter() - t0}))
-        seconds["flat executor SFT"] = json.loads(flat_state.read_text())["seconds"]
+        trainer = read_trainer_json(run.executor_folder("instruction")) or {}
+        seconds["flat executor SFT"] = trainer.get(
+            "train_seconds", json.loads(flat_state.read_text())["seconds"]
+        )
     cfg = dataclasses.replace(run.rl, num_envs=args.num_envs or run.rl.num_envs, group_size=1)
     givers = {
         "planner": run.loop_planner(),

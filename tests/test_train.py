@@ -59,8 +59,10 @@ def test_a_killed_run_resumes_exactly(demos, tmp_path):
     state = load_checkpoint(run)
     assert state["step"] == 8 and state["kind"] == "planner"
     assert state["config"]["model"]["d_model"] == 32
+    before = state["train_seconds"]
     resumed, _, losses = train_planner(samples, cfg, tok, run_dir=run, checkpoint_every=4)
     assert losses == whole_losses
+    assert load_checkpoint(run)["train_seconds"] > before > 0  # summed over both invocations
     for a, b in zip(whole.state_dict().values(), resumed.state_dict().values()):
         assert torch.equal(a, b)
     assert not list(tmp_path.glob("*/.checkpoint.tmp*"))  # no temp folders left

@@ -14,8 +14,9 @@
     report        report.md and report.html                          RUN/report.*
 
 RUN/run.json records the settings (suite, preset, variant and every section of the preset as
-resolved) and each finished stage and its time; a finished stage is skipped, and an unfinished
-one resumes from what it left (demo files are complete or absent, checkpoints are renamed in
+resolved) and each finished stage and its time (an SFT stage also its `train_seconds`, summed
+over the invocations a resumed one took); a finished stage is skipped, and an unfinished one
+resumes from what it left (demo files are complete or absent, checkpoints are renamed in
 whole, the cross-validation keeps each fold's scores, the evaluation each result file), so
 running the same command again continues a killed run. A rerun with other settings is refused,
 naming them, and the folder is locked while a run writes it.
@@ -48,6 +49,7 @@ STAGES = (
     "report",
 )
 
+SFT_STAGES = ("planner", "executor")  # each trains into RUN/<stage>/ through the shared loop
 Progress = Callable[[str, int, int], None]  # (stage, done, total)
 EVAL_FOLDERS = {"executor": "executor", "system": "rl"}  # which checkpoint each kind evaluates
 
@@ -164,7 +166,14 @@ class Run:
                 log(f"[{stage}] ...")
                 note = getattr(self, f"_stage_{stage}")(progress or (lambda *_: None))
                 seconds = time.perf_counter() - t0
-                self.state["stages"][stage] = {"done": True, "seconds": round(seconds, 1)}
+                record = {"done": True, "seconds": round(seconds, 1)}
+                if stage in SFT_STAGES:  # its training time over every invocation
+                    from hiroc.train.loop import read_trainer_json
+
+                    trainer = read_trainer_json(self.out / stage) or {}
+                    if "train_seconds" in trainer:
+                        record["train_seconds"] = round(trainer["train_seconds"], 1)
+                self.state["stages"][stage] = record
                 self._save_state()
                 if stage == "report":  # once more, so that its stage table lists the report too
                     from hiroc.report import write_report

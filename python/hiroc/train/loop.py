@@ -19,6 +19,7 @@ import inspect
 import json
 import math
 import os
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
@@ -274,6 +275,9 @@ def fit(
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     losses: list[float] = []
     start = 0
+    # training time over every invocation up to the last checkpoint (trainer.json's
+    # train_seconds): a resumed run reports what an uninterrupted one would have taken
+    clock, trained = time.perf_counter(), 0.0
     ema = {k: v.detach().clone() for k, v in model.state_dict().items()} if cfg.ema else None
     settings = {"config": asdict(cfg), **(extra or {})}
     if run_dir is not None and (state := resume_state(run_dir, settings)) is not None:
@@ -283,6 +287,7 @@ def fit(
         opt.load_state_dict(state["optimizer"])
         _reshard_optimizer(opt)
         start, losses = int(state["step"]), list(state["losses"])
+        trained = float(state.get("train_seconds", 0.0))
         if ema is not None:
             if state["ema"] is None:
                 raise ValueError(f"{run_dir}: the checkpoint has no ema.safetensors (ema is on)")
@@ -321,15 +326,16 @@ def fit(
         if run_dir is not None and (
             done == cfg.steps or (checkpoint_every and done % checkpoint_every == 0)
         ):
+            kept = {**(extra or {}), "train_seconds": trained + time.perf_counter() - clock}
             if sharded:  # every rank takes part in gathering the shards
-                state = {"step": done, "losses": losses, "config": asdict(cfg), **(extra or {})}
+                state = {"step": done, "losses": losses, "config": asdict(cfg), **kept}
                 weights, optimizer = _whole(model.state_dict()), _whole_optimizer(opt)
                 whole_ema = None if ema is None else _whole(ema)
                 if rank == 0:
                     _write_checkpoint(run_dir, weights, optimizer, state, whole_ema)
                 dist.barrier()  # no rank reads the checkpoint before it is whole
             elif rank == 0:
-                save_checkpoint(run_dir, model, opt, done, losses, cfg, extra, ema)
+                save_checkpoint(run_dir, model, opt, done, losses, cfg, kept, ema)
     logger.close()
     if ema is not None:
         model.load_state_dict(ema)
