@@ -154,6 +154,7 @@ PAIRS = (  # (a, b, what a against b measures), on the same episodes
     ("hiroc", "sft-planner", "the planner's on-policy refinement"),
     ("oracle", "hiroc", "the planner's cost"),
     ("flat", "oracle", "the instruction against the oracle subgoal"),
+    ("hiroc", "flat", "the hierarchy against the no-planner start"),
 )
 
 

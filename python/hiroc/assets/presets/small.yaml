@@ -30,9 +30,9 @@ run:
   demos_per_task: 50
   camera_size: 64
   planner_cv_folds: 0  # measured on its own: experiments/planner_accuracy.py
-  # the planner refined on the system's own rollouts (DAgger, docs/run.md): on two tiny Goal
-  # tasks three rounds took greedy success from 58% to 66% and 63% (the oracle subgoal's: 70%;
-  # docs/results/dagger_goal_tiny.md); not yet measured at this size
+  # the planner refined on the system's own rollouts (DAgger, docs/run.md): on Spatial's ten
+  # tasks these two rounds took greedy success from 38.8% to 58.0% (the oracle subgoal's: 66.6%;
+  # docs/results/imitation_spatial_small.md), 7 minutes on 2 cores
   planner_dagger_rounds: 2
   planner_dagger_episodes: 128
   planner_dagger_steps: 300
