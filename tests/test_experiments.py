@@ -94,7 +94,7 @@ def test_rl_lift_pairs_every_run_with_its_start(tmp_path, micro_preset):
 
 
 @pytest.mark.slow
-def test_imitation_reports_the_three_policies(tmp_path, micro_preset):
+def test_imitation_reports_the_three_policies_and_the_sft_curve(tmp_path, micro_preset):
     res = tmp_path / "res"
     notes = tmp_path / "notes.md"
     notes.write_text("What the table shows.\n")
@@ -114,6 +114,34 @@ def test_imitation_reports_the_three_policies(tmp_path, micro_preset):
     assert [r["round"] for r in spatial["dagger"]] == [0]
     assert "closed-loop accuracy" in page
     assert "hiroc against sft-planner" in page and "exact McNemar p" in page
+    # the curve of success against SFT steps, on the same run: 4 steps (the preset's 3), kept
+    # every 2, each snapshot evaluated with the planner and the oracle; the preset's run beside
+    run_script(
+        "sft_curve.py", "--run", str(tmp_path / "runs" / "spatial"), "--steps", "4",
+        "--keep-every", "2", "--givers", "planner", "oracle", "--trials", "1",
+        "--results", str(res), "--name", "curve",
+    )  # fmt: skip
+    curve = json.loads((res / "curve.json").read_text())
+    assert {g: sorted(c, key=int) for g, c in curve["curves"].items()} == {
+        "planner": ["2", "4"], "oracle": ["2", "4"]
+    }  # fmt: skip
+    assert sorted(curve["reference"]) == ["oracle", "planner"]
+    assert curve["preset_steps"] == 3 and curve["train_seconds"] > 0
+    page = (res / "curve.md").read_text()
+    assert "| 2 (of 4) |" in page and "| 3 (the preset's run) |" in page
+    assert "planner, step 4 against step 2" in page and "exact McNemar p" in page
+    assert (tmp_path / "runs" / "spatial" / "executor_4" / "snapshots" / "step_000002").is_dir()
+    assert (res / "curve.png").stat().st_size > 0
+    with pytest.raises(AssertionError, match="must divide"):
+        run_script("sft_curve.py", "--run", str(tmp_path), "--steps", "5", "--keep-every", "2")
+
+
+def test_crossing_extrapolates_on_log_steps():
+    sys.path.insert(0, str(ROOT / "experiments"))
+    from sft_curve import crossing
+
+    assert crossing([(1000, 0.5), (2000, 0.6)], 0.8) == 8000  # +10 points per doubling
+    assert crossing([(1000, 0.6), (2000, 0.5)], 0.8) is None and crossing([(1, 0.5)], 0.8) is None
 
 
 @pytest.mark.slow

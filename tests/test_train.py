@@ -16,7 +16,8 @@ from hiroc.config import PRESETS, load_preset
 from hiroc.data import generate, load_task_demos, planner_samples, task_path
 from hiroc.models.planner import PlannerConfig
 from hiroc.train import PlannerSftConfig, train_planner
-from hiroc.train.loop import CHECKPOINT_EVERY, load_checkpoint
+from hiroc.train.loop import CHECKPOINT_EVERY, load_checkpoint, snapshots
+from hiroc.train.trained import load_executor
 
 
 @pytest.fixture(scope="module")
@@ -105,6 +106,28 @@ def test_cli_trains_both_models(demos, tmp_path, capsys):
         == 2
     )
     assert np.isfinite(load_checkpoint(tmp_path / "p")["losses"]).all()
+
+
+def test_keep_every_keeps_loadable_snapshots_along_the_run(demos, tmp_path, capsys):
+    out = tmp_path / "e"
+    argv = ["train", "executor", "--data", str(demos), "--out", str(out), "--steps", "5",
+            "--checkpoint-every", "100", "--keep-every", "2"]  # fmt: skip
+    assert main(argv) == 0
+    kept = snapshots(out)
+    assert list(kept) == [2, 4]  # kept on its own schedule, not the checkpoints' (every 100)
+    assert [load_checkpoint(f)["step"] for f in kept.values()] == [2, 4]
+    first, last = load_executor(kept[2]), load_executor(out)
+    assert first.conditioning == "subgoal"
+    assert not all(
+        torch.equal(a, b)
+        for a, b in zip(first.model.state_dict().values(), last.model.state_dict().values())
+    )
+    assert main([*argv[:-1], "-1"]) == 2  # a clear error, not a traceback
+    assert "--keep-every must be >= 0" in capsys.readouterr().err
+    samples = planner_samples(load_task_demos(task_path(demos, "spatial", 0)), replan_every=2)
+    cfg = PlannerSftConfig(model=PlannerConfig(d_model=32, n_layers=1, n_heads=2), steps=2)
+    with pytest.raises(ValueError, match="give run_dir"):
+        train_planner(samples, cfg, keep_every=1)
 
 
 def test_sft_logs_metrics_and_tensorboard(demos, tmp_path):

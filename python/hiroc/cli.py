@@ -250,6 +250,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise ValueError("--model-path is for the Hugging Face backends, not builtin")
     if backend != "builtin" and not args.model_path:
         raise ValueError(f"--backend {backend} needs --model-path (a local model folder)")
+    if args.keep_every < 0 or (args.keep_every and backend == "qwen2_5_vl"):
+        raise ValueError(
+            "--keep-every must be >= 0 and is not for the qwen2_5_vl planner, got "
+            f"{args.keep_every}"
+        )
     if backend != "builtin":  # a missing or other model is named before any folder is made
         from hiroc.models import hf
         from hiroc.models.hf_executor import FAMILIES
@@ -293,6 +298,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 checkpoint_every=args.checkpoint_every,
                 progress=progress,
                 device=device,
+                keep_every=args.keep_every,
             )
         else:
             stats = sorted({f.parent / "action_stats.json" for f in files})
@@ -309,6 +315,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 progress=progress,
                 device=device,
                 model_path=args.model_path,
+                keep_every=args.keep_every,
             )
     print(
         f"{args.model}: {len(losses)} steps, loss {losses[0]:.3f} -> {losses[-1]:.3f}; "
@@ -753,6 +760,15 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=100,  # hiroc.train.loop.CHECKPOINT_EVERY (not imported: the parser is torch-free)
         help="steps between checkpoints (default 100; always at the end)",
+    )
+    p.add_argument(
+        "--keep-every",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also keep the checkpoint of every N-th step as OUT/snapshots/step_NNNNNN/, a run "
+        "folder of its own (hiroc eval --executor takes it): success along the SFT steps "
+        "(default 0: keep none; not for qwen2_5_vl)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default cpu; cuda: bf16)")
     p.add_argument("--replan-every", type=int, help="planner: " + REPLAN_HELP)

@@ -316,29 +316,43 @@ class Run:
         )
         return "; ".join(notes)
 
-    def executor_folder(self, conditioning: str) -> Path:
+    def executor_folder(self, conditioning: str, steps: int | None = None) -> Path:
         """Where the SFT'd executor of a conditioning lives: RUN/executor for the one the
-        run's variant starts from, RUN/executor_flat or RUN/executor_subgoal for the other."""
+        run's variant starts from, RUN/executor_flat or RUN/executor_subgoal for the other;
+        trained for `steps` other than the preset's, that folder's name ends in _STEPS."""
         if conditioning == self.rl.executor_conditioning:
-            return self.out / "executor"
-        return self.out / ("executor_flat" if conditioning == "instruction" else "executor_subgoal")
+            name = "executor"
+        else:
+            name = "executor_flat" if conditioning == "instruction" else "executor_subgoal"
+        if steps is not None and steps != self.executor_cfg.steps:
+            name += f"_{steps}"
+        return self.out / name
 
-    def train_executor(self, conditioning: str, progress: Progress | None = None) -> list[float]:
+    def train_executor(
+        self,
+        conditioning: str,
+        progress: Progress | None = None,
+        steps: int | None = None,
+        keep_every: int = 0,
+    ) -> list[float]:
         """SFT of the executor on `conditioning` text (the preset's settings) into its folder;
-        resumes a killed run, and a finished one returns its losses without training."""
+        resumes a killed run, and a finished one returns its losses without training. `steps`
+        other than the preset's trains into a folder of its own (`executor_folder`);
+        `keep_every` keeps snapshots along the way (`hiroc.train.loop.fit`)."""
         from hiroc.data import ExecutorDataset
         from hiroc.tokenizer import ActionTokenizer
         from hiroc.train import train_executor
 
         files = self.demo_files()
         action_tok = ActionTokenizer.load(files[0].parent / "action_stats.json")
-        cfg = self.executor_cfg
+        cfg = replace(self.executor_cfg, steps=steps or self.executor_cfg.steps)
         _, _, losses = train_executor(
             ExecutorDataset(files, conditioning, cfg.model.chunk),
             action_tok,
             cfg,
-            run_dir=self.executor_folder(conditioning),
+            run_dir=self.executor_folder(conditioning, cfg.steps),
             progress=lambda step, loss: progress and progress("executor", step + 1, cfg.steps),
+            keep_every=keep_every,
         )
         return losses
 

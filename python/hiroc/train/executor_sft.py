@@ -102,12 +102,14 @@ def train_executor(
     progress: Callable[[int, float], None] | None = None,
     device: str = "cpu",
     model_path: str | os.PathLike | None = None,
+    keep_every: int = 0,
 ) -> tuple[ActionChunkPolicy, object, list[float]]:
     """SFT of the executor `cfg.backend` names: the built-in model (its text tokenizer:
     `tokenizer`, or one trained on the task corpus) or the hf executor built from the local VLM
     at `model_path` (its own tokenizer; the action tokens become the vocabulary's last 256 ids).
     Under torchrun the hf executor is sharded with FSDP2; it then comes back reloaded whole
-    from the checkpoint. Returns (model, tokenizer, this rank's losses)."""
+    from the checkpoint. `keep_every` keeps snapshots along the way (`hiroc.train.loop.fit`).
+    Returns (model, tokenizer, this rank's losses)."""
     cfg = cfg or ExecutorSftConfig()
     if len(dataset) == 0:
         raise ValueError("no executor samples to train on")
@@ -141,6 +143,7 @@ def train_executor(
             "data": dataset.fingerprint,
         },
         loss_fn=lambda m, b: m.loss(b, label_sigma=sigma),
+        keep_every=keep_every,
     )
     if sharded and run_dir is not None:  # a sharded model cannot run on one rank's shards
         model = load_executor(run_dir, device).model

@@ -8,6 +8,9 @@ whole under a temporary name, fsynced, and renamed in as the next generation
 (`hiroc.utils.io.write_folder_atomically`), so a kill at any instant leaves a complete checkpoint,
 which the next run finds and resumes from. A checkpoint records the settings it was made with (the
 config, the tokenizer, the data's digest, ...): resuming with other ones is refused, naming them.
+With `keep_every` a copy of the checkpoint is kept at those steps as `RUN/snapshots/step_NNNNNN/`,
+itself a run folder (`load_executor` reads it): the model along its training, for a curve of
+success against SFT steps.
 Batches depend on (seed, step) only, so a resumed run continues exactly as the uninterrupted one
 would have. The run folder is locked while a run writes it."""
 
@@ -106,6 +109,35 @@ def _write_checkpoint(
         (tmp / "trainer.json").write_text(json.dumps(state))
 
     return write_folder_atomically(Path(run_dir) / "checkpoint", write)
+
+
+def snapshot_folder(run_dir: str | os.PathLike, step: int) -> Path:
+    """The run folder `fit(keep_every=...)` keeps the checkpoint of `step` in."""
+    return Path(run_dir) / "snapshots" / f"step_{step:06d}"
+
+
+def keep_snapshot(run_dir: str | os.PathLike, step: int) -> Path:
+    """Copies the run's current checkpoint to snapshot_folder(run_dir, step) (atomically)."""
+    import shutil
+
+    source = resolve_folder(Path(run_dir) / "checkpoint")
+    if source is None:
+        raise FileNotFoundError(f"{run_dir}: no checkpoint to keep")
+    folder = snapshot_folder(run_dir, step)
+    write_folder_atomically(
+        folder / "checkpoint", lambda tmp: shutil.copytree(source, tmp, dirs_exist_ok=True)
+    )
+    return folder
+
+
+def snapshots(run_dir: str | os.PathLike) -> dict[int, Path]:
+    """{step: run folder} of the snapshots `fit(keep_every=...)` kept in `run_dir`, by step."""
+    root = Path(run_dir) / "snapshots"
+    found = {}
+    for d in sorted(root.glob("step_*")) if root.is_dir() else ():
+        if d.name[5:].isdigit() and resolve_folder(d / "checkpoint") is not None:
+            found[int(d.name[5:])] = d
+    return found
 
 
 def read_trainer_json(run_dir: str | os.PathLike) -> dict | None:
@@ -253,6 +285,7 @@ def fit(
     progress: Callable[[int, float], None] | None = None,
     device: str = "cpu",
     loss_fn: Callable[[torch.nn.Module, dict], torch.Tensor] | None = None,
+    keep_every: int = 0,
 ) -> list[float]:
     """Trains `model` for cfg.steps, resuming from `run_dir`'s checkpoint when there is one;
     returns every step's loss (this rank's). `loss_fn(model, batch)` defaults to
@@ -263,11 +296,16 @@ def fit(
     and the logs (RUN/metrics.jsonl, RUN/tb/). `extra` goes into the checkpoint, and with the
     config makes the settings a resumed run must match. A model sharded with FSDP2 before the
     call (DTensor parameters) has its gradients averaged by FSDP itself; its checkpoints hold the
-    gathered tensors, so they resume under any number of ranks."""
+    gathered tensors, so they resume under any number of ranks. `keep_every` > 0 also keeps the
+    checkpoint of every keep_every-th step under RUN/snapshots/ (module docstring)."""
     import torch.distributed as dist
 
     from hiroc.utils.metrics import MetricsLogger
 
+    if isinstance(keep_every, bool) or not isinstance(keep_every, int) or keep_every < 0:
+        raise ValueError(f"keep_every must be an integer >= 0, got {keep_every!r}")
+    if keep_every and run_dir is None:
+        raise ValueError("keep_every keeps snapshots in the run folder: give run_dir")
     rank, world = rank_and_world()
     torch.manual_seed(cfg.seed)
     model.to(device)
@@ -323,8 +361,9 @@ def fit(
         done = step + 1
         if done % LOG_EVERY == 0:
             logger.log({"step": done, "loss": losses[-1], "lr": lr})
+        keep = keep_every and done % keep_every == 0
         if run_dir is not None and (
-            done == cfg.steps or (checkpoint_every and done % checkpoint_every == 0)
+            keep or done == cfg.steps or (checkpoint_every and done % checkpoint_every == 0)
         ):
             kept = {**(extra or {}), "train_seconds": trained + time.perf_counter() - clock}
             if sharded:  # every rank takes part in gathering the shards
@@ -336,6 +375,8 @@ def fit(
                 dist.barrier()  # no rank reads the checkpoint before it is whole
             elif rank == 0:
                 save_checkpoint(run_dir, model, opt, done, losses, cfg, kept, ema)
+            if keep and rank == 0:
+                keep_snapshot(run_dir, done)
     logger.close()
     if ema is not None:
         model.load_state_dict(ema)

@@ -45,10 +45,12 @@ def train_planner(
     progress: Callable[[int, float], None] | None = None,
     device: str = "cpu",
     init: PlannerModel | None = None,
+    keep_every: int = 0,
 ) -> tuple[PlannerModel, TextTokenizer, list[float]]:
     """Trains a planner on `samples` (resuming from `run_dir`'s checkpoint if there is one),
     from a fresh model or, fine-tuning, from `init`'s weights (give its tokenizer too);
-    returns it, its tokenizer and every step's loss."""
+    returns it, its tokenizer and every step's loss. `keep_every` keeps snapshots along the way
+    (`hiroc.train.loop.fit`)."""
     cfg = cfg or PlannerSftConfig()
     if not samples:
         raise ValueError("no planner samples to train on")
@@ -83,6 +85,7 @@ def train_planner(
             "image_size": int(images.shape[-2]),
             "data": samples_digest(samples),
         },
+        keep_every=keep_every,
     )
     return model, tok, losses
 

@@ -1,0 +1,246 @@
+"""Success against SFT steps: the subgoal-aligned executor of an imitation run trained for longer
+than its preset says, its checkpoint kept every K steps, each kept checkpoint evaluated as the
+hiroc system before RL (the run's planner in the loop) and, with `--givers oracle`, with the
+oracle subgoal. Where a success target is out of reach, the curve says how it moves with the SFT
+budget. Writes docs/results/NAME.{md,json,png}.
+
+    python experiments/imitation.py --suites spatial --runs runs/imitation     # the run first
+    python experiments/sft_curve.py --run runs/imitation/spatial --steps 4500 --keep-every 1500
+
+The snapshots come from one run on one cosine schedule over `--steps`: the one at step k has
+seen k batches, but at a learning rate that has not yet decayed to 0 (its weights are the moving
+average, which smooths that). The run's own executor (the preset's steps, its schedule complete)
+is shown beside them when imitation.py has evaluated it. Protocol (docs/method.md): greedy, the
+50 fixed init states of every task, LIBERO's 10 no-op steps on top of the step limit, success
+with its Wilson 95% interval; demos from seeded training init states only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from hiroc.utils.machine import describe
+
+ROOT = Path(__file__).resolve().parent.parent
+TARGETS = {"spatial": 0.85, "object": 0.90, "goal": 0.80, "long": 0.65}  # issue targets
+GIVERS = ("planner", "oracle")  # who gives the subgoal: the run's (refined) planner, the tracker
+
+
+def evaluate_snapshots(args) -> dict:
+    """Trains (resuming) and evaluates every kept checkpoint; {giver: {step: result}}."""
+    from hiroc.evaluation import evaluate_policy
+    from hiroc.pipeline import Run
+    from hiroc.rl.rollout import ORACLE
+    from hiroc.train.loop import read_trainer_json, snapshots
+    from hiroc.train.trained import load_executor
+
+    run = Run.open(args.run)
+    log = lambda msg: print(f"[{run.suite}] {msg}", flush=True)  # noqa: E731
+    run.execute(log=log, until="planner_dagger")  # the planner the system runs with
+    t0 = time.perf_counter()
+    run.train_executor("subgoal", steps=args.steps, keep_every=args.keep_every)
+    folder = run.executor_folder("subgoal", args.steps)
+    train_seconds = (read_trainer_json(folder) or {}).get("train_seconds")
+    log(f"SFT to {args.steps} steps: {train_seconds or time.perf_counter() - t0:.0f} s")
+    cfg = dataclasses.replace(run.rl, group_size=1)
+    givers = {"planner": run.loop_planner(), "oracle": ORACLE}
+    curves = {}
+    for giver in args.givers:
+        curves[giver] = {}
+        for step, snap in snapshots(folder).items():
+            cache = Path(args.run) / "eval" / f"curve_{args.steps}_{step}_{giver}.json"
+            if not cache.exists():
+                t1 = time.perf_counter()
+                res = evaluate_policy(
+                    run.suite, load_executor(snap), givers[giver], cfg, run.run.task_ids,
+                    args.trials,
+                )  # fmt: skip
+                res["seconds"] = time.perf_counter() - t1
+                cache.parent.mkdir(parents=True, exist_ok=True)
+                cache.write_text(json.dumps(res))
+            curves[giver][step] = json.loads(cache.read_text())
+            log(f"step {step}, {giver}: {100 * curves[giver][step]['average']:.1f}%")
+    # the run's own executor (the preset's steps), as imitation.py evaluated it
+    own = {"planner": "hiroc", "oracle": "oracle"}
+    reference = {
+        g: json.loads(p.read_text())
+        for g in args.givers
+        if (p := Path(args.run) / "eval" / f"imitation_{own[g]}.json").exists()
+    }
+    return {
+        "suite": run.suite,
+        "preset": run.preset,
+        "tasks": run.run.task_ids,
+        "steps": args.steps,
+        "preset_steps": run.executor_cfg.steps,
+        "keep_every": args.keep_every,
+        "train_seconds": train_seconds,
+        "curves": {g: {str(k): v for k, v in c.items()} for g, c in curves.items()},
+        "reference": reference,
+    }
+
+
+def counts(result: dict) -> tuple[int, int]:
+    return (
+        sum(t["successes"] for t in result["tasks"]),
+        sum(t["trials"] for t in result["tasks"]),
+    )
+
+
+def crossing(points: list[tuple[int, float]], target: float) -> int | None:
+    """The step where a least-squares line of success against log2(steps) through `points`
+    reaches `target`; None with fewer than two points or a slope that is not positive."""
+    import numpy as np
+
+    if len(points) < 2:
+        return None
+    x = np.log2([p[0] for p in points])
+    slope, intercept = np.polyfit(x, [p[1] for p in points], 1)
+    if slope <= 0:
+        return None
+    return int(round(2 ** ((target - intercept) / slope)))
+
+
+def paired(a: dict, b: dict) -> str:
+    """The exact McNemar test of `a` against `b` on the same episodes, in words."""
+    from hiroc.evaluation import episode_outcomes
+    from hiroc.utils.stats import mcnemar
+
+    t = mcnemar(episode_outcomes(a), episode_outcomes(b))
+    noise = "" if t["p_value"] < 0.05 else " (within noise)"
+    gained = f"{t['only_a']} episodes gained, {t['only_b']} lost"
+    return f"{gained}; exact McNemar p = {t['p_value']:.2g}{noise}"
+
+
+def page(data: dict) -> list[str]:
+    from hiroc.utils.stats import rate_with_interval
+
+    target = TARGETS[data["suite"]]
+    header = " | ".join(
+        f"{g} subgoal" if g == "oracle" else "hiroc (planner)" for g in data["curves"]
+    )
+    rows = [f"| SFT steps | {header} |", "|---:|" + "---:|" * len(data["curves"])]
+    steps = sorted({int(s) for c in data["curves"].values() for s in c})
+    for s in steps:
+        cells = [
+            rate_with_interval(*counts(c[str(s)])) if str(s) in c else "-"
+            for c in data["curves"].values()
+        ]
+        rows.append(f"| {s} (of {data['steps']}) | " + " | ".join(cells) + " |")
+    if data["reference"]:
+        cells = [
+            rate_with_interval(*counts(data["reference"][g])) if g in data["reference"] else "-"
+            for g in data["curves"]
+        ]
+        rows.append(f"| {data['preset_steps']} (the preset's run) | " + " | ".join(cells) + " |")
+    lines = [*rows, ""]
+    for giver, curve in data["curves"].items():
+        ordered = sorted((int(s), r) for s, r in curve.items())
+        for (sa, a), (sb, b) in zip(ordered, ordered[1:]):
+            lines.append(f"- {giver}, step {sb} against step {sa}: " + paired(b, a))
+        ref = data["reference"].get(giver)
+        if ref is not None and ordered:
+            lines.append(
+                f"- {giver}, step {ordered[-1][0]} against the preset's {data['preset_steps']}-"
+                "step run: " + paired(ordered[-1][1], ref)
+            )
+    if "planner" in data["curves"]:
+        curve = data["curves"]["planner"]
+        points = sorted((int(s), counts(r)[0] / counts(r)[1]) for s, r in curve.items())
+        at = crossing(points, target)
+        lines.append(
+            f"- The target ({100 * target:.0f}%): "
+            + (
+                f"a line through these points against log2(steps) reaches it at about {at} "
+                "steps, an extrapolation from one seed, not a measurement"
+                if at is not None
+                else "these points give no upward trend to extrapolate"
+            )
+        )
+    return lines + [""]
+
+
+def plot(data: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hiroc.utils.stats import wilson
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for giver, curve in data["curves"].items():
+        steps = sorted(int(s) for s in curve)
+        rates, lows, highs = [], [], []
+        for s in steps:
+            k, n = counts(curve[str(s)])
+            lo, hi = wilson(k, n)
+            rates.append(k / n), lows.append(k / n - lo), highs.append(hi - k / n)
+        label = "hiroc (planner)" if giver == "planner" else "oracle subgoal"
+        ax.errorbar(steps, rates, yerr=[lows, highs], marker="o", capsize=3, label=label)
+    ax.axhline(TARGETS[data["suite"]], color="grey", ls="--", label="target")
+    ax.set_xlabel(f"SFT steps (one cosine schedule over {data['steps']})")
+    ax.set_ylabel("greedy success")
+    ax.set_ylim(0, 1)
+    ax.set_title(f"{data['suite']}: success against SFT steps")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--run", required=True, help="an imitation.py suite run folder (run.json)")
+    p.add_argument("--steps", type=int, required=True, help="SFT steps of the longer run")
+    p.add_argument("--keep-every", type=int, required=True, help="steps between snapshots")
+    p.add_argument("--givers", nargs="+", choices=GIVERS, default=["planner"])
+    p.add_argument("--trials", type=int, default=50, help="fixed init states per task")
+    p.add_argument("--name", default="sft_curve", help="results name: NAME.{md,json,png}")
+    p.add_argument("--results", default=str(ROOT / "docs" / "results"))
+    p.add_argument("--notes", help="a markdown file put under the table (the reading of it)")
+    args = p.parse_args()
+    if args.keep_every < 1 or args.steps % args.keep_every:
+        p.error(f"--keep-every must divide --steps ({args.steps}), got {args.keep_every}")
+    data = evaluate_snapshots(args)
+    results = Path(args.results)
+    results.mkdir(parents=True, exist_ok=True)
+    (results / f"{args.name}.json").write_text(json.dumps(data, indent=1))
+    plot(data, results / f"{args.name}.png")
+    minutes = f"{data['train_seconds'] / 60:.0f} min" if data["train_seconds"] else "not recorded"
+    lines = [
+        f"# {args.name}",
+        "",
+        f"{data['suite']}, tasks {data['tasks']}: the subgoal-aligned executor trained for "
+        f"{data['steps']} steps (the preset's: {data['preset_steps']}), its checkpoint kept "
+        f"every {data['keep_every']} steps; each evaluated greedy on {args.trials} fixed init "
+        "states per task, LIBERO's 10 no-op steps on top of the step limit, success with its "
+        "Wilson 95% interval; demos from seeded training init states only (docs/method.md). "
+        "The snapshots share one cosine schedule over all the steps.",
+        "",
+        f"    python experiments/sft_curve.py --run RUN --steps {data['steps']} "
+        f"--keep-every {data['keep_every']} --givers {' '.join(args.givers)} --name {args.name}"
+        + (f" --notes {args.notes}" if args.notes else ""),
+        "",
+        f"Preset `{data['preset']}`, seed 0; machine: {describe(f'torch {torch.__version__}')}; "
+        f"SFT wall-clock {minutes}.",
+        "",
+        f"![curve]({args.name}.png)",
+        "",
+        *page(data),
+    ]
+    if args.notes:
+        lines += [Path(args.notes).read_text().rstrip("\n"), ""]
+    (results / f"{args.name}.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
