@@ -767,7 +767,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         metavar="N",
         help="also keep the checkpoint of every N-th step as OUT/snapshots/step_NNNNNN/, a run "
-        "folder of its own (hiroc eval --executor takes it): success along the SFT steps "
+        "folder of its own (hiroc rl or serve --executor takes it): the model along its SFT "
         "(default 0: keep none; not for qwen2_5_vl)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default cpu; cuda: bf16)")
