@@ -4,6 +4,7 @@ import itertools
 import json
 import os
 import re
+import shutil
 import signal
 
 import numpy as np
@@ -110,18 +111,21 @@ def test_cli_trains_both_models(demos, tmp_path, capsys):
 
 def test_keep_every_keeps_loadable_snapshots_along_the_run(demos, tmp_path, capsys):
     out = tmp_path / "e"
-    argv = ["train", "executor", "--data", str(demos), "--out", str(out), "--steps", "5",
+    argv = ["train", "executor", "--data", str(demos), "--out", str(out), "--steps", "4",
             "--checkpoint-every", "100", "--keep-every", "2"]  # fmt: skip
     assert main(argv) == 0
     kept = snapshots(out)
     assert list(kept) == [2, 4]  # kept on its own schedule, not the checkpoints' (every 100)
     assert [load_checkpoint(f)["step"] for f in kept.values()] == [2, 4]
-    first, last = load_executor(kept[2]), load_executor(out)
+    first, last = load_executor(kept[2]), load_executor(out)  # out: step 4
     assert first.conditioning == "subgoal"
     assert not all(
         torch.equal(a, b)
         for a, b in zip(first.model.state_dict().values(), last.model.state_dict().values())
     )
+    # a kill after the last checkpoint, before its snapshot was copied: the rerun copies it
+    shutil.rmtree(kept[4])
+    assert main(argv) == 0 and list(snapshots(out)) == [2, 4]
     assert main([*argv[:-1], "-1"]) == 2  # a clear error, not a traceback
     assert "--keep-every must be >= 0" in capsys.readouterr().err
     samples = planner_samples(load_task_demos(task_path(demos, "spatial", 0)), replan_every=2)

@@ -330,6 +330,10 @@ def fit(
             if state["ema"] is None:
                 raise ValueError(f"{run_dir}: the checkpoint has no ema.safetensors (ema is on)")
             ema = _placed_like(state["ema"], ema)
+        # a kill between the checkpoint and its snapshot's copy: the copy is made now
+        if keep_every and start % keep_every == 0 and rank == 0:
+            if resolve_folder(snapshot_folder(run_dir, start) / "checkpoint") is None:
+                keep_snapshot(run_dir, start)
     loss_fn = loss_fn or (lambda m, b: m.loss(b))
     history = [{"step": k + 1, "loss": v} for k, v in enumerate(losses) if (k + 1) % LOG_EVERY == 0]
     logger = MetricsLogger(run_dir or ".", history, enabled=rank == 0 and run_dir is not None)
