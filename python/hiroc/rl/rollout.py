@@ -316,16 +316,10 @@ class RolloutWorker:
 
     def _plan(self, ep: _Episodes, idx: np.ndarray, call: int) -> None:
         t0 = time.perf_counter()
-        # The ORACLE reads neither the prompt nor the frames: build them only for a model or a
-        # recorded query.
-        if self.planner != ORACLE or ep.queries is not None:
-            prompts = [
-                planner_prompt(
-                    self.pool.instructions[i], ep.issued[i][-1] if ep.issued[i] else None
-                )
-                for i in idx
-            ]
-            views = np.stack([ep.obs[f"{cam}_image"][idx] for cam in PLANNER_CAMERAS], 1)
+        # The ORACLE reads neither the prompt nor the frames: built for a model or a recorded
+        # query only
+        needs_inputs = self.planner != ORACLE or ep.queries is not None
+        prompts, views = self._planner_inputs(ep, idx) if needs_inputs else (None, None)
         if self.planner == ORACLE:
             said = [ep.tracked[i] for i in idx]
         else:
@@ -342,6 +336,15 @@ class RolloutWorker:
             if not ep.issued[i] or ep.issued[i][-1] != text:
                 ep.issued[i].append(text)
         self.timings["planner"] += time.perf_counter() - t0
+
+    def _planner_inputs(self, ep: _Episodes, idx: np.ndarray) -> tuple[list[str], np.ndarray]:
+        """The planner's prompts (instruction, previous subgoal) and views (B, cameras, H, W, 3)
+        for the envs `idx`."""
+        prompts = [
+            planner_prompt(self.pool.instructions[i], ep.issued[i][-1] if ep.issued[i] else None)
+            for i in idx
+        ]
+        return prompts, np.stack([ep.obs[f"{cam}_image"][idx] for cam in PLANNER_CAMERAS], 1)
 
     def _act(self, ep: _Episodes, idx: np.ndarray, greedy: bool, gen) -> tuple[dict, dict]:
         t0 = time.perf_counter()

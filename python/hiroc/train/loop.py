@@ -116,18 +116,24 @@ def snapshot_folder(run_dir: str | os.PathLike, step: int) -> Path:
     return Path(run_dir) / "snapshots" / f"step_{step:06d}"
 
 
-def keep_snapshot(run_dir: str | os.PathLike, step: int) -> Path:
-    """Copies the run's current checkpoint to snapshot_folder(run_dir, step) (atomically)."""
+def copy_checkpoint(source_run: str | os.PathLike, dest_run: str | os.PathLike) -> Path:
+    """Copies `source_run`'s newest complete checkpoint to `dest_run`/checkpoint (atomically, as
+    a new generation); returns `dest_run`."""
     import shutil
 
-    source = resolve_folder(Path(run_dir) / "checkpoint")
+    source = resolve_folder(Path(source_run) / "checkpoint")
     if source is None:
-        raise FileNotFoundError(f"{run_dir}: no checkpoint to keep")
-    folder = snapshot_folder(run_dir, step)
+        raise FileNotFoundError(f"{source_run}: no checkpoint to copy")
     write_folder_atomically(
-        folder / "checkpoint", lambda tmp: shutil.copytree(source, tmp, dirs_exist_ok=True)
+        Path(dest_run) / "checkpoint",
+        lambda tmp: shutil.copytree(source, tmp, dirs_exist_ok=True),
     )
-    return folder
+    return Path(dest_run)
+
+
+def keep_snapshot(run_dir: str | os.PathLike, step: int) -> Path:
+    """Copies the run's current checkpoint to snapshot_folder(run_dir, step)."""
+    return copy_checkpoint(run_dir, snapshot_folder(run_dir, step))
 
 
 def snapshots(run_dir: str | os.PathLike) -> dict[int, Path]:

@@ -21,7 +21,6 @@ import dataclasses
 import json
 import math
 import os
-import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,13 +32,9 @@ from hiroc.models.executor import TrainedExecutor
 from hiroc.models.planner import TrainedPlanner
 from hiroc.rl.config import RlConfig
 from hiroc.sim.init_states import training_seed
+from hiroc.train.loop import copy_checkpoint
 from hiroc.train.planner_sft import PlannerSftConfig, train_planner
-from hiroc.utils.io import (
-    atomic_write_json,
-    atomic_write_npz,
-    resolve_folder,
-    write_folder_atomically,
-)
+from hiroc.utils.io import atomic_write_json, atomic_write_npz
 
 
 @dataclass
@@ -169,8 +164,5 @@ def refine_planner(
             demo_samples + gathered, tune, planner.tokenizer, run_dir=folder, init=planner.model
         )
         planner = load_planner(folder)
-    last = resolve_folder(out / "rounds" / str(dagger.rounds - 1) / "checkpoint")
-    write_folder_atomically(
-        out / "checkpoint", lambda tmp: shutil.copytree(last, tmp, dirs_exist_ok=True)
-    )
+    copy_checkpoint(out / "rounds" / str(dagger.rounds - 1), out)
     return load_planner(out)
