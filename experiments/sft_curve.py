@@ -8,9 +8,10 @@ budget. Writes docs/results/NAME.{md,json,png}.
     python experiments/sft_curve.py --run runs/imitation/spatial --steps 4500 --keep-every 1500
 
 The snapshots come from one run on one cosine schedule over `--steps`: the one at step k has
-seen k batches, but at a learning rate that has not yet decayed to 0 (its weights are the moving
-average, which smooths that). The run's own executor (the preset's steps, its schedule complete)
-is shown beside them when imitation.py has evaluated it. Protocol (docs/method.md): greedy, the
+seen k batches, but at a learning rate that has not yet decayed to 0 (with the preset's `ema`,
+its weights are the moving average, which smooths that). The run's own executor (the preset's
+steps, its schedule complete) is shown beside them where imitation.py has evaluated it on the
+same episodes. Protocol (docs/method.md): greedy, the
 50 fixed init states of every task, LIBERO's 10 no-op steps on top of the step limit, success
 with its Wilson 95% interval; demos from seeded training init states only.
 """
@@ -25,6 +26,7 @@ from pathlib import Path
 
 import torch
 
+from hiroc.utils.io import atomic_write_json
 from hiroc.utils.machine import describe
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -41,6 +43,11 @@ def evaluate_snapshots(args) -> dict:
     from hiroc.train.trained import load_executor
 
     run = Run.open(args.run)
+    if args.steps == run.executor_cfg.steps:
+        raise SystemExit(
+            f"--steps {args.steps} is the preset's: that executor is trained already (without "
+            "snapshots); give another step count"
+        )
     log = lambda msg: print(f"[{run.suite}] {msg}", flush=True)  # noqa: E731
     run.execute(log=log, until="planner_dagger")  # the planner the system runs with
     t0 = time.perf_counter()
@@ -48,31 +55,43 @@ def evaluate_snapshots(args) -> dict:
     folder = run.executor_folder("subgoal", args.steps)
     train_seconds = (read_trainer_json(folder) or {}).get("train_seconds")
     log(f"SFT to {args.steps} steps: {train_seconds or time.perf_counter() - t0:.0f} s")
+    wanted = range(args.keep_every, args.steps + 1, args.keep_every)
+    kept = snapshots(folder)
+    if missing := [k for k in wanted if k not in kept]:
+        raise SystemExit(
+            f"{folder}: no snapshot of steps {missing} (trained before with another "
+            "--keep-every?); train into a fresh folder"
+        )
     cfg = dataclasses.replace(run.rl, group_size=1)
-    givers = {"planner": run.loop_planner(), "oracle": ORACLE}
     curves = {}
     for giver in args.givers:
         curves[giver] = {}
-        for step, snap in snapshots(folder).items():
-            cache = Path(args.run) / "eval" / f"curve_{args.steps}_{step}_{giver}.json"
+        who = run.loop_planner() if giver == "planner" else ORACLE
+        for step in wanted:
+            name = f"curve_{args.steps}_{step}_{giver}_{args.trials}trials.json"
+            cache = Path(args.run) / "eval" / name
             if not cache.exists():
                 t1 = time.perf_counter()
                 res = evaluate_policy(
-                    run.suite, load_executor(snap), givers[giver], cfg, run.run.task_ids,
+                    run.suite, load_executor(kept[step]), who, cfg, run.run.task_ids,
                     args.trials,
                 )  # fmt: skip
                 res["seconds"] = time.perf_counter() - t1
-                cache.parent.mkdir(parents=True, exist_ok=True)
-                cache.write_text(json.dumps(res))
+                atomic_write_json(cache, res)
             curves[giver][step] = json.loads(cache.read_text())
             log(f"step {step}, {giver}: {100 * curves[giver][step]['average']:.1f}%")
-    # the run's own executor (the preset's steps), as imitation.py evaluated it
+    # the run's own executor (the preset's steps), as imitation.py evaluated it, where it ran
+    # the same episodes (tasks and init states) as the curve
     own = {"planner": "hiroc", "oracle": "oracle"}
-    reference = {
-        g: json.loads(p.read_text())
-        for g in args.givers
-        if (p := Path(args.run) / "eval" / f"imitation_{own[g]}.json").exists()
-    }
+    reference = {}
+    for g in args.givers:
+        path = Path(args.run) / "eval" / f"imitation_{own[g]}.json"
+        if path.exists():
+            ref = json.loads(path.read_text())
+            if episodes(ref) == episodes(curves[g][args.steps]):
+                reference[g] = ref
+            else:
+                log(f"{path}: other tasks or init states than the curve's, left out")
     return {
         "suite": run.suite,
         "preset": run.preset,
@@ -86,6 +105,11 @@ def evaluate_snapshots(args) -> dict:
     }
 
 
+def episodes(result: dict) -> list[tuple[int, int]]:
+    """(task id, trials) of every task an evaluation ran: equal lists, the same episodes."""
+    return [(t["task_id"], t["trials"]) for t in result["tasks"]]
+
+
 def counts(result: dict) -> tuple[int, int]:
     return (
         sum(t["successes"] for t in result["tasks"]),
@@ -95,16 +119,17 @@ def counts(result: dict) -> tuple[int, int]:
 
 def crossing(points: list[tuple[int, float]], target: float) -> int | None:
     """The step where a least-squares line of success against log2(steps) through `points`
-    reaches `target`; None with fewer than two points or a slope that is not positive."""
+    reaches `target`; None with fewer than two points, a slope that is not positive, or a
+    crossing beyond 2^40 steps (a flat line)."""
     import numpy as np
 
     if len(points) < 2:
         return None
     x = np.log2([p[0] for p in points])
     slope, intercept = np.polyfit(x, [p[1] for p in points], 1)
-    if slope <= 0:
+    if slope <= 0 or (exponent := (target - intercept) / slope) > 40:
         return None
-    return int(round(2 ** ((target - intercept) / slope)))
+    return int(round(2**exponent))
 
 
 def paired(a: dict, b: dict) -> str:
@@ -154,15 +179,16 @@ def page(data: dict) -> list[str]:
         curve = data["curves"]["planner"]
         points = sorted((int(s), counts(r)[0] / counts(r)[1]) for s, r in curve.items())
         at = crossing(points, target)
-        lines.append(
-            f"- The target ({100 * target:.0f}%): "
-            + (
+        if points[-1][1] >= target:
+            reading = f"reached at step {points[-1][0]}"
+        elif at is None:
+            reading = "these points give no upward trend to extrapolate"
+        else:
+            reading = (
                 f"a line through these points against log2(steps) reaches it at about {at} "
                 "steps, an extrapolation from one seed, not a measurement"
-                if at is not None
-                else "these points give no upward trend to extrapolate"
             )
-        )
+        lines.append(f"- The target ({100 * target:.0f}%): {reading}")
     return lines + [""]
 
 

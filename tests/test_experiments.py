@@ -142,6 +142,7 @@ def test_crossing_extrapolates_on_log_steps():
 
     assert crossing([(1000, 0.5), (2000, 0.6)], 0.8) == 8000  # +10 points per doubling
     assert crossing([(1000, 0.6), (2000, 0.5)], 0.8) is None and crossing([(1, 0.5)], 0.8) is None
+    assert crossing([(1500, 0.5), (3000, 0.5), (4500, 0.502)], 0.85) is None  # nearly flat
 
 
 @pytest.mark.slow

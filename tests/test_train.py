@@ -18,7 +18,7 @@ from hiroc.data import generate, load_task_demos, planner_samples, task_path
 from hiroc.models.planner import PlannerConfig
 from hiroc.train import PlannerSftConfig, train_planner
 from hiroc.train.loop import CHECKPOINT_EVERY, load_checkpoint, snapshots
-from hiroc.train.trained import load_executor
+from hiroc.train.trained import load_executor, load_planner
 
 
 @pytest.fixture(scope="module")
@@ -123,15 +123,40 @@ def test_keep_every_keeps_loadable_snapshots_along_the_run(demos, tmp_path, caps
         torch.equal(a, b)
         for a, b in zip(first.model.state_dict().values(), last.model.state_dict().values())
     )
-    # a kill after the last checkpoint, before its snapshot was copied: the rerun copies it
-    shutil.rmtree(kept[4])
-    assert main(argv) == 0 and list(snapshots(out)) == [2, 4]
-    assert main([*argv[:-1], "-1"]) == 2  # a clear error, not a traceback
-    assert "--keep-every must be >= 0" in capsys.readouterr().err
+    # hard links to the checkpoint's files: a snapshot of the last step shares them
+    files = sorted((out / "checkpoint").resolve().iterdir())
+    assert all(f.stat().st_nlink == 2 for f in files)
+    for bad in ("-1", "5"):  # a clear error, not a traceback
+        assert main([*argv[:-1], bad]) == 2
+        assert "--keep-every must be in [0, 4]" in capsys.readouterr().err
+
+
+def test_a_killed_run_keeps_every_snapshot_it_resumes_through(demos, tmp_path):
     samples = planner_samples(load_task_demos(task_path(demos, "spatial", 0)), replan_every=2)
-    cfg = PlannerSftConfig(model=PlannerConfig(d_model=32, n_layers=1, n_heads=2), steps=2)
+    cfg = PlannerSftConfig(model=PlannerConfig(d_model=32, n_layers=1, n_heads=2), steps=6)
+    train_planner(samples, cfg, run_dir=tmp_path / "whole", keep_every=2)
+
+    def kill_at_step_3(step, loss):
+        if step == 3:
+            raise KeyboardInterrupt
+
+    run = tmp_path / "killed"
+    with pytest.raises(KeyboardInterrupt):
+        train_planner(samples, cfg, run_dir=run, keep_every=2, progress=kill_at_step_3)
+    # the kill came between step 2's checkpoint and its snapshot: the resumed run copies it
+    shutil.rmtree(snapshots(run)[2])
+    assert load_checkpoint(run)["step"] == 2
+    train_planner(samples, cfg, run_dir=run, keep_every=2)
+    assert list(snapshots(run)) == list(snapshots(tmp_path / "whole")) == [2, 4, 6]
+    for step, folder in snapshots(run).items():  # the same weights as the uninterrupted run's
+        a, b = load_planner(folder).model, load_planner(snapshots(tmp_path / "whole")[step]).model
+        assert all(
+            torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values())
+        )
     with pytest.raises(ValueError, match="give run_dir"):
         train_planner(samples, cfg, keep_every=1)
+    with pytest.raises(ValueError, match="keep_every must be an integer"):
+        train_planner(samples, cfg, run_dir=run, keep_every=True)
 
 
 def test_sft_logs_metrics_and_tensorboard(demos, tmp_path):

@@ -250,11 +250,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise ValueError("--model-path is for the Hugging Face backends, not builtin")
     if backend != "builtin" and not args.model_path:
         raise ValueError(f"--backend {backend} needs --model-path (a local model folder)")
-    if args.keep_every < 0 or (args.keep_every and backend == "qwen2_5_vl"):
-        raise ValueError(
-            "--keep-every must be >= 0 and is not for the qwen2_5_vl planner, got "
-            f"{args.keep_every}"
-        )
     if backend != "builtin":  # a missing or other model is named before any folder is made
         from hiroc.models import hf
         from hiroc.models.hf_executor import FAMILIES
@@ -266,6 +261,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
         "steps": args.steps, "lr": args.lr, "batch_size": args.batch_size, "backend": backend
     }  # fmt: skip
     cfg = dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    if args.keep_every < 0 or args.keep_every > cfg.steps:
+        raise ValueError(
+            f"--keep-every must be in [0, {cfg.steps}] (the steps), got {args.keep_every}"
+        )
+    if args.keep_every and backend == "qwen2_5_vl":
+        raise ValueError(
+            "--keep-every is for the built-in models and the hf executor, not qwen2_5_vl"
+        )
     with (
         _distributed(args.device) as (rank, _, device),
         _progress(cfg.steps, "step", rank == 0) as advance,
@@ -767,8 +770,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         metavar="N",
         help="also keep the checkpoint of every N-th step as OUT/snapshots/step_NNNNNN/, a run "
-        "folder of its own (hiroc rl or serve --executor takes it): the model along its SFT "
-        "(default 0: keep none; not for qwen2_5_vl)",
+        "folder of its own (what --executor or --planner of hiroc rl and hiroc serve take): the "
+        "model along its SFT (default 0: keep none; not for qwen2_5_vl)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default cpu; cuda: bf16)")
     p.add_argument("--replan-every", type=int, help="planner: " + REPLAN_HELP)

@@ -345,7 +345,7 @@ class Run:
 
         files = self.demo_files()
         action_tok = ActionTokenizer.load(files[0].parent / "action_stats.json")
-        cfg = replace(self.executor_cfg, steps=steps or self.executor_cfg.steps)
+        cfg = replace(self.executor_cfg, steps=self.executor_cfg.steps if steps is None else steps)
         _, _, losses = train_executor(
             ExecutorDataset(files, conditioning, cfg.model.chunk),
             action_tok,

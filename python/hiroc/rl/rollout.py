@@ -316,8 +316,8 @@ class RolloutWorker:
 
     def _plan(self, ep: _Episodes, idx: np.ndarray, call: int) -> None:
         t0 = time.perf_counter()
-        # The ORACLE reads neither the prompt nor the frames: built for a model or a recorded
-        # query only
+        # The ORACLE reads neither the prompt nor the frames: they are built for a model or a
+        # recorded query only.
         needs_inputs = self.planner != ORACLE or ep.queries is not None
         prompts, views = self._planner_inputs(ep, idx) if needs_inputs else (None, None)
         if self.planner == ORACLE:

@@ -21,6 +21,7 @@ import functools
 import inspect
 import json
 import math
+import numbers
 import os
 import time
 from collections.abc import Callable
@@ -116,34 +117,41 @@ def snapshot_folder(run_dir: str | os.PathLike, step: int) -> Path:
     return Path(run_dir) / "snapshots" / f"step_{step:06d}"
 
 
-def copy_checkpoint(source_run: str | os.PathLike, dest_run: str | os.PathLike) -> Path:
-    """Copies `source_run`'s newest complete checkpoint to `dest_run`/checkpoint (atomically, as
-    a new generation); returns `dest_run`."""
+def copy_checkpoint(source_run: str | os.PathLike, dest_run: str | os.PathLike) -> None:
+    """Puts `source_run`'s newest complete checkpoint at `dest_run`/checkpoint (atomically, as a
+    new generation). Its files are hard links where the filesystem allows: a checkpoint
+    generation is never written again once complete, so a copy that takes no room is safe."""
     import shutil
 
     source = resolve_folder(Path(source_run) / "checkpoint")
     if source is None:
         raise FileNotFoundError(f"{source_run}: no checkpoint to copy")
+
+    def link_or_copy(src: str, dst: str) -> None:
+        try:
+            os.link(src, dst)
+        except OSError:  # another filesystem, or one without hard links
+            shutil.copy2(src, dst)
+
     write_folder_atomically(
         Path(dest_run) / "checkpoint",
-        lambda tmp: shutil.copytree(source, tmp, dirs_exist_ok=True),
+        lambda tmp: shutil.copytree(source, tmp, copy_function=link_or_copy, dirs_exist_ok=True),
     )
-    return Path(dest_run)
 
 
-def keep_snapshot(run_dir: str | os.PathLike, step: int) -> Path:
-    """Copies the run's current checkpoint to snapshot_folder(run_dir, step)."""
-    return copy_checkpoint(run_dir, snapshot_folder(run_dir, step))
+def keep_snapshot(run_dir: str | os.PathLike, step: int) -> None:
+    """Puts the run's current checkpoint at snapshot_folder(run_dir, step)."""
+    copy_checkpoint(run_dir, snapshot_folder(run_dir, step))
 
 
 def snapshots(run_dir: str | os.PathLike) -> dict[int, Path]:
     """{step: run folder} of the snapshots `fit(keep_every=...)` kept in `run_dir`, by step."""
     root = Path(run_dir) / "snapshots"
     found = {}
-    for d in sorted(root.glob("step_*")) if root.is_dir() else ():
+    for d in root.glob("step_*") if root.is_dir() else ():
         if d.name[5:].isdigit() and resolve_folder(d / "checkpoint") is not None:
             found[int(d.name[5:])] = d
-    return found
+    return dict(sorted(found.items()))
 
 
 def read_trainer_json(run_dir: str | os.PathLike) -> dict | None:
@@ -308,7 +316,11 @@ def fit(
 
     from hiroc.utils.metrics import MetricsLogger
 
-    if isinstance(keep_every, bool) or not isinstance(keep_every, int) or keep_every < 0:
+    if (
+        isinstance(keep_every, bool)
+        or not isinstance(keep_every, numbers.Integral)
+        or keep_every < 0
+    ):
         raise ValueError(f"keep_every must be an integer >= 0, got {keep_every!r}")
     if keep_every and run_dir is None:
         raise ValueError("keep_every keeps snapshots in the run folder: give run_dir")
