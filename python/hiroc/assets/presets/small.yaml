@@ -7,6 +7,8 @@ planner:
   lr: 1.0e-3
 executor:
   model: {d_model: 128, n_layers: 3, n_heads: 4, channels: 64, keypoints: 32, patch_grid: 4}
+  # the hour's budget on 2 cores; 6000 steps (about 100 min) lifted Spatial's system from 58.0%
+  # to 64.0% (docs/results/sft_curve_spatial_small.md)
   steps: 3000
   batch_size: 64
   lr: 1.0e-3
