@@ -41,11 +41,10 @@ POLICIES = (  # (name, the executor's conditioning, who gives it the subgoal)
 
 def suite_run(suite: str, args) -> dict:
     """Trains what the suite needs (resuming) and evaluates the three policies."""
-    from hiroc.evaluation import evaluate_policy
     from hiroc.pipeline import Run
     from hiroc.rl.rollout import ORACLE
     from hiroc.train.loop import read_trainer_json
-    from hiroc.train.trained import load_executor, load_planner
+    from hiroc.train.trained import load_planner
 
     out = Path(args.runs) / suite
     run = Run(out, suite, args.preset)
@@ -85,24 +84,32 @@ def suite_run(suite: str, args) -> dict:
     for name, conditioning, who in POLICIES:
         if name not in args.policies or (who == "sft planner" and not refined):
             continue
-        cache = out / "eval" / f"imitation_{name}.json"
-        if not cache.exists():
-            t1 = time.perf_counter()
-            res = evaluate_policy(
-                suite,
-                load_executor(run.executor_folder(conditioning)),
-                givers[who],
-                cfg,
-                run.run.task_ids,
-                args.trials,
-            )
-            res["seconds"] = time.perf_counter() - t1
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            cache.write_text(json.dumps(res))
-        results[name] = json.loads(cache.read_text())
+        results[name] = cached_evaluation(
+            out / "eval" / f"imitation_{name}.json",
+            suite,
+            run.executor_folder(conditioning),
+            givers[who],
+            cfg,
+            run.run.task_ids,
+            args.trials,
+        )
         log(f"{name}: {100 * results[name]['average']:.1f}%")
     dagger = read_json(out / "planner_dagger" / "rounds.json") if refined else []
     return {"seconds": seconds, "results": results, "tasks": run.run.task_ids, "dagger": dagger}
+
+
+def cached_evaluation(cache: Path, suite, executor_dir, giver, cfg, task_ids, trials) -> dict:
+    """`evaluate_policy` of the executor in `executor_dir` (with its wall-clock as "seconds"),
+    read from `cache` when an earlier invocation wrote it there, else run and written (whole)."""
+    from hiroc.evaluation import evaluate_policy
+    from hiroc.train.trained import load_executor
+    from hiroc.utils.io import atomic_write_json
+
+    if not cache.exists():
+        t0 = time.perf_counter()
+        res = evaluate_policy(suite, load_executor(executor_dir), giver, cfg, task_ids, trials)
+        atomic_write_json(cache, {**res, "seconds": time.perf_counter() - t0})
+    return read_json(cache)
 
 
 def table(suites: dict[str, dict]) -> list[str]:

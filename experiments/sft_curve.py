@@ -25,22 +25,19 @@ import time
 from pathlib import Path
 
 import torch
+from imitation import TARGETS, cached_evaluation
 
-from hiroc.utils.io import atomic_write_json
 from hiroc.utils.machine import describe
 
 ROOT = Path(__file__).resolve().parent.parent
-TARGETS = {"spatial": 0.85, "object": 0.90, "goal": 0.80, "long": 0.65}  # issue targets
 GIVERS = ("planner", "oracle")  # who gives the subgoal: the run's (refined) planner, the tracker
 
 
 def evaluate_snapshots(args) -> dict:
     """Trains (resuming) and evaluates every kept checkpoint; {giver: {step: result}}."""
-    from hiroc.evaluation import evaluate_policy
     from hiroc.pipeline import Run
     from hiroc.rl.rollout import ORACLE
     from hiroc.train.loop import read_trainer_json, snapshots
-    from hiroc.train.trained import load_executor
 
     run = Run.open(args.run)
     if args.steps == run.executor_cfg.steps:
@@ -69,16 +66,10 @@ def evaluate_snapshots(args) -> dict:
         who = run.loop_planner() if giver == "planner" else ORACLE
         for step in wanted:
             name = f"curve_{args.steps}_{step}_{giver}_{args.trials}trials.json"
-            cache = Path(args.run) / "eval" / name
-            if not cache.exists():
-                t1 = time.perf_counter()
-                res = evaluate_policy(
-                    run.suite, load_executor(kept[step]), who, cfg, run.run.task_ids,
-                    args.trials,
-                )  # fmt: skip
-                res["seconds"] = time.perf_counter() - t1
-                atomic_write_json(cache, res)
-            curves[giver][step] = json.loads(cache.read_text())
+            curves[giver][step] = cached_evaluation(
+                Path(args.run) / "eval" / name, run.suite, kept[step], who, cfg,
+                run.run.task_ids, args.trials,
+            )  # fmt: skip
             log(f"step {step}, {giver}: {100 * curves[giver][step]['average']:.1f}%")
     # the run's own executor (the preset's steps), as imitation.py evaluated it, where it ran
     # the same episodes (tasks and init states) as the curve

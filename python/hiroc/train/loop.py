@@ -8,9 +8,9 @@ whole under a temporary name, fsynced, and renamed in as the next generation
 (`hiroc.utils.io.write_folder_atomically`), so a kill at any instant leaves a complete checkpoint,
 which the next run finds and resumes from. A checkpoint records the settings it was made with (the
 config, the tokenizer, the data's digest, ...): resuming with other ones is refused, naming them.
-With `keep_every` a copy of the checkpoint is kept at those steps as `RUN/snapshots/step_NNNNNN/`,
-itself a run folder (`load_executor` reads it): the model along its training, for a curve of
-success against SFT steps.
+With `keep_every` the checkpoint of those steps is kept (hard links) as
+`RUN/snapshots/step_NNNNNN/`, itself a run folder (`load_executor` reads it): the model along its
+training, for a curve of success against SFT steps.
 Batches depend on (seed, step) only, so a resumed run continues exactly as the uninterrupted one
 would have. The run folder is locked while a run writes it."""
 
