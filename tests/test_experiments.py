@@ -94,7 +94,7 @@ def test_rl_lift_pairs_every_run_with_its_start(tmp_path, micro_preset):
 
 
 @pytest.mark.slow
-def test_imitation_reports_the_three_policies_and_the_sft_curve(tmp_path, micro_preset):
+def test_imitation_sft_curve_and_chunk_execution_report_on_one_run(tmp_path, micro_preset):
     res = tmp_path / "res"
     notes = tmp_path / "notes.md"
     notes.write_text("What the table shows.\n")
@@ -134,6 +134,22 @@ def test_imitation_reports_the_three_policies_and_the_sft_curve(tmp_path, micro_
     assert (res / "curve.png").stat().st_size > 0
     with pytest.raises(AssertionError, match="must divide"):
         run_script("sft_curve.py", "--run", str(tmp_path), "--steps", "5", "--keep-every", "2")
+    # closed-loop chunk use on the same run: the whole chunk is imitation.py's own evaluation
+    run_script(
+        "chunk_execution.py", "--run", str(tmp_path / "runs" / "spatial"), "--actions", "8", "3",
+        "--givers", "planner", "oracle", "--trials", "1", "--results", str(res), "--name", "chunk",
+    )  # fmt: skip
+    chunk = json.loads((res / "chunk.json").read_text())
+    assert {g: sorted(c, key=int) for g, c in chunk["runs"].items()} == {
+        "planner": ["3", "8"], "oracle": ["3", "8"]
+    }  # fmt: skip
+    assert chunk["runs"]["oracle"]["8"] == spatial["results"]["oracle"]
+    page = (res / "chunk.md").read_text()
+    assert "| 8 (the whole chunk) |" in page and "oracle, 3 actions per call against" in page
+    with pytest.raises(AssertionError, match="1..8"):
+        run_script(
+            "chunk_execution.py", "--run", str(tmp_path / "runs" / "spatial"), "--actions", "9"
+        )
 
 
 def test_crossing_extrapolates_on_log_steps():
