@@ -21,11 +21,8 @@ import dataclasses
 import json
 from pathlib import Path
 
-import torch
 from imitation import cached_evaluation
-from sft_curve import GIVERS, counts, episodes, paired
-
-from hiroc.utils.machine import describe
+from sft_curve import GIVERS, counts, episodes, paired, write_page
 
 ROOT = Path(__file__).resolve().parent.parent
 OWN = {"planner": "hiroc", "oracle": "oracle"}  # imitation.py's names of the two evaluations
@@ -134,29 +131,20 @@ def main() -> int:
         if "seconds" in r
     }  # fmt: skip
     timing = ", ".join(f"{k}: {v / 60:.1f} min" for k, v in seconds.items())
-    lines = [
-        f"# {args.name}",
-        "",
+    intro = (
         f"{data['suite']}, tasks {data['tasks']}: the subgoal-aligned executor (chunks of "
         f"{data['chunk']} actions) running the first N actions of each chunk before its next "
         f"call; the planner is asked every {data['replan_every']} call(s). Greedy, "
         f"{args.trials} fixed init states per task, LIBERO's 10 no-op steps on top of the step "
         "limit, success with its Wilson 95% interval; demos from seeded training init states "
-        "only (docs/method.md).",
-        "",
-        f"    python experiments/chunk_execution.py --run RUN --actions "
-        f"{' '.join(map(str, args.actions))} --givers {' '.join(args.givers)} --name {args.name}"
-        + (f" --notes {args.notes}" if args.notes else ""),
-        "",
-        f"Preset `{data['preset']}`, seed 0; machine: {describe(f'torch {torch.__version__}')}; "
-        f"evaluation wall-clock {timing or 'not recorded'}.",
-        "",
-        *page(data),
-    ]
-    if args.notes:
-        lines += [Path(args.notes).read_text().rstrip("\n"), ""]
-    (results / f"{args.name}.md").write_text("\n".join(lines))
-    print("\n".join(lines))
+        "only (docs/method.md)."
+    )
+    command = (
+        f"python experiments/chunk_execution.py --run RUN --actions "
+        f"{' '.join(map(str, args.actions))} --givers {' '.join(args.givers)}"
+    )
+    wall = f"evaluation wall-clock {timing or 'not recorded'}"
+    write_page(results, args, intro, command, data["preset"], wall, page(data))
     return 0
 
 

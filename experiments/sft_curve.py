@@ -183,6 +183,22 @@ def page(data: dict) -> list[str]:
     return lines + [""]
 
 
+def write_page(results: Path, args, intro: str, command: str, preset: str, wall: str, body):
+    """results/NAME.md: the title, what was measured, the command that made it (with --name
+    and --notes), the preset, seed, machine and wall-clock, the body, then the notes file; the
+    page is printed too."""
+    notes = f" --notes {args.notes}" if args.notes else ""
+    machine = describe(f"torch {torch.__version__}")
+    lines = [
+        f"# {args.name}", "", intro, "", f"    {command} --name {args.name}{notes}", "",
+        f"Preset `{preset}`, seed 0; machine: {machine}; {wall}.", "", *body,
+    ]  # fmt: skip
+    if args.notes:
+        lines += [Path(args.notes).read_text().rstrip("\n"), ""]
+    (results / f"{args.name}.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
 def plot(data: dict, path: Path) -> None:
     import matplotlib
 
@@ -231,31 +247,20 @@ def main() -> int:
     (results / f"{args.name}.json").write_text(json.dumps(data, indent=1))
     plot(data, results / f"{args.name}.png")
     minutes = f"{data['train_seconds'] / 60:.0f} min" if data["train_seconds"] else "not recorded"
-    lines = [
-        f"# {args.name}",
-        "",
+    intro = (
         f"{data['suite']}, tasks {data['tasks']}: the subgoal-aligned executor trained for "
         f"{data['steps']} steps (the preset's: {data['preset_steps']}), its checkpoint kept "
         f"every {data['keep_every']} steps; each evaluated greedy on {args.trials} fixed init "
         "states per task, LIBERO's 10 no-op steps on top of the step limit, success with its "
         "Wilson 95% interval; demos from seeded training init states only (docs/method.md). "
-        "The snapshots share one cosine schedule over all the steps.",
-        "",
-        f"    python experiments/sft_curve.py --run RUN --steps {data['steps']} "
-        f"--keep-every {data['keep_every']} --givers {' '.join(args.givers)} --name {args.name}"
-        + (f" --notes {args.notes}" if args.notes else ""),
-        "",
-        f"Preset `{data['preset']}`, seed 0; machine: {describe(f'torch {torch.__version__}')}; "
-        f"SFT wall-clock {minutes}.",
-        "",
-        f"![curve]({args.name}.png)",
-        "",
-        *page(data),
-    ]
-    if args.notes:
-        lines += [Path(args.notes).read_text().rstrip("\n"), ""]
-    (results / f"{args.name}.md").write_text("\n".join(lines))
-    print("\n".join(lines))
+        "The snapshots share one cosine schedule over all the steps."
+    )
+    command = (
+        f"python experiments/sft_curve.py --run RUN --steps {data['steps']} "
+        f"--keep-every {data['keep_every']} --givers {' '.join(args.givers)}"
+    )
+    body = [f"![curve]({args.name}.png)", "", *page(data)]
+    write_page(results, args, intro, command, data["preset"], f"SFT wall-clock {minutes}", body)
     return 0
 
 
