@@ -1,9 +1,9 @@
 """Closed-loop use of the action chunk: the subgoal-aligned executor of an imitation run evaluated
 as the hiroc system before RL while it runs only the first N actions of each 8-action chunk
 before the next call (`rl.actions_per_call`), with the run's planner and, with `--givers oracle`,
-the oracle subgoal. The planner is asked at every call (the presets' `replan_every: 1`), so a
-shorter step between calls also asks it more often; the oracle line has no planner to ask. Writes
-docs/results/NAME.{md,json}.
+the oracle subgoal. Where the planner is asked at every call (`replan_every: 1`, as in the tiny
+and small presets), a shorter step between calls also asks it more often; the oracle line has no
+planner to ask. Writes docs/results/NAME.{md,json}.
 
     python experiments/imitation.py --suites spatial --runs runs/imitation     # the run first
     python experiments/chunk_execution.py --run runs/imitation/spatial --actions 8 4 2
