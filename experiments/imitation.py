@@ -213,9 +213,10 @@ def main() -> int:
     p.add_argument("--trials", type=int, default=50, help="fixed init states per task")
     p.add_argument("--num-envs", type=int, help="envs of the evaluation pool (the preset's)")
     p.add_argument("--name", default="imitation", help="results name: NAME.{md,json}")
+    every = [n for n, _, _ in POLICIES]
     p.add_argument(
-        "--policies", nargs="+", choices=[n for n, _, _ in POLICIES],
-        default=[n for n, _, _ in POLICIES], help="which of the three to train and evaluate",
+        "--policies", nargs="+", choices=every, default=every,
+        help="which of the policies to train and evaluate (default: all)",
     )  # fmt: skip
     p.add_argument("--results", default=str(ROOT / "docs" / "results"))
     p.add_argument("--notes", help="a markdown file put under the tables (the reading of them)")
@@ -232,6 +233,10 @@ def main() -> int:
         results = Path(args.results)
         results.mkdir(parents=True, exist_ok=True)
         (results / f"{args.name}.json").write_text(json.dumps(suites, indent=1))
+        chosen = (  # the options that change what the page holds, where given
+            (f" --tasks {' '.join(map(str, args.tasks))}" if args.tasks else "")
+            + (f" --policies {' '.join(args.policies)}" if args.policies != every else "")
+        )
         lines = [
             f"# {args.name}",
             "",
@@ -244,7 +249,7 @@ def main() -> int:
             "states only (docs/method.md).",
             "",
             f"    python experiments/imitation.py --suites {' '.join(suites)} "
-            f"--preset {args.preset} --name {args.name}"
+            f"--preset {args.preset}{chosen} --name {args.name}"
             + (f" --notes {args.notes}" if args.notes else ""),
             "",
             f"Preset `{args.preset}`; machine: {describe(f'torch {torch.__version__}')}.",

@@ -101,10 +101,11 @@ def test_imitation_sft_curve_and_chunk_execution_report_on_one_run(tmp_path, mic
     out = run_script(
         "imitation.py", "--suites", "spatial", "--preset", str(micro_preset), "--trials", "1",
         "--runs", str(tmp_path / "runs"), "--results", str(res), "--name", "imit",
-        "--notes", str(notes),
+        "--notes", str(notes), "--tasks", "0", "1",
     )  # fmt: skip
     page = (res / "imit.md").read_text()
-    assert "What the table shows." in page and "--notes" in page
+    assert "What the table shows." in page and "--tasks 0 1 --name imit --notes" in page
+    assert "--policies" not in page  # all of them: the default
     for policy in ("hiroc", "SFT planner", "oracle", "flat"):
         assert policy in page, policy
     assert "spatial" in out and (res / "imit.json").is_file()
