@@ -16,16 +16,12 @@ with its Wilson 95% interval; demos from seeded training init states only.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 from pathlib import Path
 
-from imitation import cached_evaluation
-from sft_curve import GIVERS, counts, episodes, paired, write_page
-
-ROOT = Path(__file__).resolve().parent.parent
-OWN = {"planner": "hiroc", "oracle": "oracle"}  # imitation.py's names of the two evaluations
+from imitation import cached_evaluation, imitation_result
+from sft_curve import GIVERS, counts, paired, run_arguments, write_page
 
 
 def evaluate(args) -> dict:
@@ -42,21 +38,17 @@ def evaluate(args) -> dict:
     if bad := [n for n in args.actions if not 1 <= n <= chunk]:
         raise SystemExit(f"--actions {bad}: each must be in 1..{chunk} (the executor's chunk)")
     log = lambda msg: print(f"[{run.suite}] {msg}", flush=True)  # noqa: E731
+    wanted = [(t, args.trials) for t in run.run.task_ids]
     runs = {}
     for giver in args.givers:
         runs[giver] = {}
         who = run.loop_planner() if giver == "planner" else ORACLE
         for n in args.actions:
-            eval_dir = Path(args.run) / "eval"
-            cache = eval_dir / f"chunk_{giver}_{n}_{args.trials}trials.json"
-            own = eval_dir / f"imitation_{OWN[giver]}.json"
-            if n == chunk and own.exists():
-                result = json.loads(own.read_text())
-                wanted = [(t, args.trials) for t in run.run.task_ids]
-                if episodes(result) == wanted:
-                    runs[giver][n] = result
-                    log(f"{n} actions per call, {giver}: imitation.py's {own.name}")
-                    continue
+            if n == chunk and (own := imitation_result(Path(args.run), giver, wanted)):
+                runs[giver][n] = own
+                log(f"{n} actions per call, {giver}: imitation.py's evaluation")
+                continue
+            cache = Path(args.run) / "eval" / f"chunk_{giver}_{n}_{args.trials}trials.json"
             cfg = dataclasses.replace(run.rl, group_size=1, actions_per_call=n)
             runs[giver][n] = cached_evaluation(
                 cache, run.suite, folder, who, cfg, run.run.task_ids, args.trials
@@ -76,7 +68,7 @@ def page(data: dict) -> list[str]:
     from hiroc.utils.stats import rate_with_interval
 
     givers = list(data["runs"])
-    header = " | ".join("oracle subgoal" if g == "oracle" else "hiroc (planner)" for g in givers)
+    header = " | ".join(GIVERS[g] for g in givers)
     lines = [f"| actions per call | {header} |", "|---:|" + "---:|" * len(givers)]
     actions = sorted({int(n) for c in data["runs"].values() for n in c}, reverse=True)
     for n in actions:
@@ -95,32 +87,26 @@ def page(data: dict) -> list[str]:
                     f"- {g}, {n} actions per call against the whole chunk: "
                     + paired(data["runs"][g][str(n)], data["runs"][g][full])
                 )
-    lines += ["", f"| {data['suite']} task | " + " | ".join(
-        f"{g} {n}" for g in givers for n in actions if str(n) in data["runs"][g]
-    ) + " |"]  # fmt: skip
     columns = [(g, str(n)) for g in givers for n in actions if str(n) in data["runs"][g]]
-    lines.append("|---:|" + "---:|" * len(columns))
+    lines += [
+        "",
+        f"| {data['suite']} task | " + " | ".join(f"{g} {n}" for g, n in columns) + " |",
+        "|---:|" + "---:|" * len(columns),
+    ]
     for i, t in enumerate(data["tasks"]):
-        cells = []
-        for g, n in columns:
-            task = data["runs"][g][n]["tasks"][i]
-            cells.append(f"{task['successes']}/{task['trials']}")
-        lines.append(f"| {t} | " + " | ".join(cells) + " |")
+        cells = [data["runs"][g][n]["tasks"][i] for g, n in columns]
+        lines.append(
+            f"| {t} | " + " | ".join(f"{c['successes']}/{c['trials']}" for c in cells) + " |"
+        )
     return lines + [""]
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--run", required=True, help="an imitation.py suite run folder (run.json)")
+    p = run_arguments(__doc__, "chunk_execution", "NAME.{md,json}")
     p.add_argument(
         "--actions", nargs="+", type=int, default=[8, 4, 2],
         help="actions of each chunk run before the next call (default: 8 4 2)",
     )  # fmt: skip
-    p.add_argument("--givers", nargs="+", choices=GIVERS, default=["planner"])
-    p.add_argument("--trials", type=int, default=50, help="fixed init states per task")
-    p.add_argument("--name", default="chunk_execution", help="results name: NAME.{md,json}")
-    p.add_argument("--results", default=str(ROOT / "docs" / "results"))
-    p.add_argument("--notes", help="a markdown file put under the tables (the reading of them)")
     args = p.parse_args()
     data = evaluate(args)
     results = Path(args.results)

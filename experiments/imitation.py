@@ -112,6 +112,21 @@ def cached_evaluation(cache: Path, suite, executor_dir, giver, cfg, task_ids, tr
     return read_json(cache)
 
 
+def episodes(result: dict) -> list[tuple[int, int]]:
+    """(task id, trials) of every task an evaluation ran: equal lists, the same episodes."""
+    return [(t["task_id"], t["trials"]) for t in result["tasks"]]
+
+
+def imitation_result(run_dir: Path, giver: str, wanted: list[tuple[int, int]]) -> dict | None:
+    """This script's evaluation of a suite run's subgoal executor with `giver` ("planner": the
+    run's planner, "oracle"), where it ran exactly the episodes `wanted` ((task id, trials) per
+    task); None where it has not."""
+    (name,) = [n for n, conditioning, who in POLICIES if conditioning == "subgoal" and who == giver]
+    path = Path(run_dir) / "eval" / f"imitation_{name}.json"
+    result = read_json(path) if path.exists() else None
+    return result if result is not None and episodes(result) == wanted else None
+
+
 def table(suites: dict[str, dict]) -> list[str]:
     from hiroc.utils.stats import rate_with_interval
 

@@ -25,12 +25,13 @@ import time
 from pathlib import Path
 
 import torch
-from imitation import TARGETS, cached_evaluation
+from imitation import TARGETS, cached_evaluation, episodes, imitation_result
 
 from hiroc.utils.machine import describe
 
 ROOT = Path(__file__).resolve().parent.parent
-GIVERS = ("planner", "oracle")  # who gives the subgoal: the run's (refined) planner, the tracker
+# who gives the subgoal: the run's (refined) planner, the tracker; as the pages name them
+GIVERS = {"planner": "hiroc (planner)", "oracle": "oracle subgoal"}
 
 
 def evaluate_snapshots(args) -> dict:
@@ -73,16 +74,13 @@ def evaluate_snapshots(args) -> dict:
             log(f"step {step}, {giver}: {100 * curves[giver][step]['average']:.1f}%")
     # the run's own executor (the preset's steps), as imitation.py evaluated it, where it ran
     # the same episodes (tasks and init states) as the curve
-    own = {"planner": "hiroc", "oracle": "oracle"}
     reference = {}
     for g in args.givers:
-        path = Path(args.run) / "eval" / f"imitation_{own[g]}.json"
-        if path.exists():
-            ref = json.loads(path.read_text())
-            if episodes(ref) == episodes(curves[g][args.steps]):
-                reference[g] = ref
-            else:
-                log(f"{path}: other tasks or init states than the curve's, left out")
+        ref = imitation_result(Path(args.run), g, episodes(curves[g][args.steps]))
+        if ref is not None:
+            reference[g] = ref
+        else:
+            log(f"{g}: imitation.py has not evaluated the preset's run on these episodes")
     return {
         "suite": run.suite,
         "preset": run.preset,
@@ -94,11 +92,6 @@ def evaluate_snapshots(args) -> dict:
         "curves": {g: {str(k): v for k, v in c.items()} for g, c in curves.items()},
         "reference": reference,
     }
-
-
-def episodes(result: dict) -> list[tuple[int, int]]:
-    """(task id, trials) of every task an evaluation ran: equal lists, the same episodes."""
-    return [(t["task_id"], t["trials"]) for t in result["tasks"]]
 
 
 def counts(result: dict) -> tuple[int, int]:
@@ -138,9 +131,7 @@ def page(data: dict) -> list[str]:
     from hiroc.utils.stats import rate_with_interval
 
     target = TARGETS[data["suite"]]
-    header = " | ".join(
-        f"{g} subgoal" if g == "oracle" else "hiroc (planner)" for g in data["curves"]
-    )
+    header = " | ".join(GIVERS[g] for g in data["curves"])
     rows = [f"| SFT steps | {header} |", "|---:|" + "---:|" * len(data["curves"])]
     steps = sorted({int(s) for c in data["curves"].values() for s in c})
     for s in steps:
@@ -183,6 +174,19 @@ def page(data: dict) -> list[str]:
     return lines + [""]
 
 
+def run_arguments(doc: str, name: str, outputs: str) -> argparse.ArgumentParser:
+    """The options of a script that measures one imitation.py suite run: --run, --givers,
+    --trials, --name (default `name`, writing `outputs`), --results and --notes."""
+    p = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    p.add_argument("--run", required=True, help="an imitation.py suite run folder (run.json)")
+    p.add_argument("--givers", nargs="+", choices=list(GIVERS), default=["planner"])
+    p.add_argument("--trials", type=int, default=50, help="fixed init states per task")
+    p.add_argument("--name", default=name, help=f"results name: {outputs}")
+    p.add_argument("--results", default=str(ROOT / "docs" / "results"))
+    p.add_argument("--notes", help="a markdown file put under the tables (the reading of them)")
+    return p
+
+
 def write_page(results: Path, args, intro: str, command: str, preset: str, wall: str, body):
     """results/NAME.md: the title, what was measured, the command that made it (with --name
     and --notes), the preset, seed, machine and wall-clock, the body, then the notes file; the
@@ -215,8 +219,7 @@ def plot(data: dict, path: Path) -> None:
             k, n = counts(curve[str(s)])
             lo, hi = wilson(k, n)
             rates.append(k / n), lows.append(k / n - lo), highs.append(hi - k / n)
-        label = "hiroc (planner)" if giver == "planner" else "oracle subgoal"
-        ax.errorbar(steps, rates, yerr=[lows, highs], marker="o", capsize=3, label=label)
+        ax.errorbar(steps, rates, yerr=[lows, highs], marker="o", capsize=3, label=GIVERS[giver])
     ax.axhline(TARGETS[data["suite"]], color="grey", ls="--", label="target")
     ax.set_xlabel(f"SFT steps (one cosine schedule over {data['steps']})")
     ax.set_ylabel("greedy success")
@@ -229,15 +232,9 @@ def plot(data: dict, path: Path) -> None:
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--run", required=True, help="an imitation.py suite run folder (run.json)")
+    p = run_arguments(__doc__, "sft_curve", "NAME.{md,json,png}")
     p.add_argument("--steps", type=int, required=True, help="SFT steps of the longer run")
     p.add_argument("--keep-every", type=int, required=True, help="steps between snapshots")
-    p.add_argument("--givers", nargs="+", choices=GIVERS, default=["planner"])
-    p.add_argument("--trials", type=int, default=50, help="fixed init states per task")
-    p.add_argument("--name", default="sft_curve", help="results name: NAME.{md,json,png}")
-    p.add_argument("--results", default=str(ROOT / "docs" / "results"))
-    p.add_argument("--notes", help="a markdown file put under the table (the reading of it)")
     args = p.parse_args()
     if args.keep_every < 1 or args.steps % args.keep_every:
         p.error(f"--keep-every must divide --steps ({args.steps}), got {args.keep_every}")
