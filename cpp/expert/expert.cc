@@ -33,6 +33,12 @@ constexpr double kHandClearance = 0.004;
 constexpr double kStillMove = 0.002;
 constexpr double kStillTurn = 0.02;
 constexpr int kStillSteps = 15;
+// ... and a descent onto a grasp, sooner: once it has come no nearer by kStillMove in
+// kBlockedGraspSteps (nearer, not moved: a blocked hand slides along what blocks it). While the
+// hand is blocked, its frames all look alike and what ends them (a step count) is not in them, so
+// a policy that imitates the demo cannot tell when to close, and under greedy decoding it hovers
+// there for good.
+constexpr int kBlockedGraspSteps = 4;
 constexpr int kGraspRetries = 2;  // approaches again after a lift that holds nothing
 // how clear of everything but its container an object set into a region must come down (m)
 constexpr double kPlaceClearance = 0.004;
@@ -62,6 +68,7 @@ void ScriptedExpert::Reset() {
   subgoal_ = -1;
   steps_ = 0;
   still_steps_ = -1;
+  blocked_steps_ = -1;
   replan_ = false;
   failed_grasps_.clear();
 }
@@ -452,6 +459,7 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   Add(above, rot, -1, 0.01);
   Add(point, rot, -1, 0.006, 40);
   queue_.back().speed = 0.6;
+  queue_.back().onto_grasp = true;
 }
 
 bool ScriptedExpert::MakeRoom(const tasks::Subgoal& place) {
@@ -707,6 +715,7 @@ void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
       Add(h - 0.12 * in, rot, -1, 0.015);
       Add(h + 0.002 * in, rot, -1, 0.005, 50);
       queue_.back().speed = 0.5;
+      queue_.back().onto_grasp = true;
       return;
     }
     Close(w.EefPos(), w.EefRot());
@@ -726,6 +735,7 @@ void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
       Add(h + Vector3d(0, 0, kPreGrasp), rot, -1, 0.01);
       Add(h, rot, -1, 0.005, 40);
       queue_.back().speed = 0.5;
+      queue_.back().onto_grasp = true;
       return;
     }
     Close(w.EefPos(), rot);
@@ -800,6 +810,7 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
       replan_ = false;
       steps_ = 0;
       still_steps_ = -1;
+      blocked_steps_ = -1;
       Plan(subgoal_);
       continue;
     }
@@ -820,6 +831,7 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
     ++subgoal_;
     steps_ = 0;
     still_steps_ = -1;
+    blocked_steps_ = -1;
     Plan(subgoal_);
   }
   const Waypoint& wp = queue_.front();
@@ -849,11 +861,19 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
   } else {
     ++still_steps_;
   }
-  const bool stuck = !wp.until_grasped && still_steps_ >= kStillSteps;
+  if (blocked_steps_ < 0 || dp.norm() < nearest_ - kStillMove) {
+    nearest_ = dp.norm();
+    blocked_steps_ = 0;
+  } else {
+    ++blocked_steps_;
+  }
+  const bool stuck = !wp.until_grasped && (still_steps_ >= kStillSteps ||
+                                           (wp.onto_grasp && blocked_steps_ >= kBlockedGraspSteps));
   if ((steps_ >= wp.min_steps && (reached || stuck)) || steps_ >= wp.max_steps) {
     queue_.pop_front();
     steps_ = 0;
     still_steps_ = -1;
+    blocked_steps_ = -1;
   }
   return true;
 }

@@ -40,6 +40,9 @@ class ScriptedExpert {
     int min_steps = 0;
     int max_steps = 60;
     bool until_grasped = false;  // done as soon as the grasp assist holds something
+    // the last stretch down onto a grasp: pressing on there gains nothing (the palm is on a tall
+    // bottle's top), so a blocked one ends within kBlockedGraspSteps
+    bool onto_grasp = false;
   };
 
   void Plan(int index);
@@ -82,6 +85,10 @@ class ScriptedExpert {
   Eigen::Vector3d still_at_ = Eigen::Vector3d::Zero();
   Eigen::Matrix3d still_rot_ = Eigen::Matrix3d::Identity();
   int still_steps_ = -1;
+  // the hand's nearest distance (m) to this waypoint so far, and the steps since it came 2 mm
+  // nearer (-1: none yet)
+  double nearest_ = 0;
+  int blocked_steps_ = -1;
   double held_span_ = 0.06;  // the fingers' half span on the grasp PlanApproach chose
   // grasps that closed on nothing this episode (grip point, hand frame): the retry avoids them
   std::vector<std::pair<Eigen::Vector3d, Eigen::Matrix3d>> failed_grasps_;
