@@ -94,7 +94,7 @@ def test_rl_lift_pairs_every_run_with_its_start(tmp_path, micro_preset):
 
 
 @pytest.mark.slow
-def test_imitation_sft_curve_and_chunk_execution_report_on_one_run(tmp_path, micro_preset):
+def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path, micro_preset):
     res = tmp_path / "res"
     notes = tmp_path / "notes.md"
     notes.write_text("What the table shows.\n")
@@ -151,6 +151,19 @@ def test_imitation_sft_curve_and_chunk_execution_report_on_one_run(tmp_path, mic
         run_script(
             "chunk_execution.py", "--run", str(tmp_path / "runs" / "spatial"), "--actions", "9"
         )
+    # two runs compared on the same episodes: here the run against itself, nothing gained or lost
+    both = [str(tmp_path / "runs" / "spatial")] * 2
+    run_script(
+        "compare_runs.py", "--runs", *both, "--labels", "first", "second", "--trials", "1",
+        "--results", str(res), "--name", "cmp",
+    )  # fmt: skip
+    cmp = json.loads((res / "cmp.json").read_text())
+    assert cmp["results"]["oracle"] == [spatial["results"]["oracle"]] * 2
+    page = (res / "cmp.md").read_text()
+    assert "oracle, second against first: 0 episodes gained, 0 lost" in page
+    assert "| spatial task | planner, first |" in page and '--labels "first" "second"' in page
+    with pytest.raises(AssertionError, match="has not evaluated the planner on 2 init states"):
+        run_script("compare_runs.py", "--runs", *both, "--labels", "a", "b", "--trials", "2")
 
 
 def test_crossing_extrapolates_on_log_steps():
