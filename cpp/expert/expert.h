@@ -85,8 +85,8 @@ class ScriptedExpert {
   Eigen::Vector3d still_at_ = Eigen::Vector3d::Zero();
   Eigen::Matrix3d still_rot_ = Eigen::Matrix3d::Identity();
   int still_steps_ = -1;
-  // the hand's nearest distance (m) to this waypoint so far, and the steps since it came 2 mm
-  // nearer (-1: none yet)
+  // the hand's distance (m) to this waypoint when it last came kStillMove nearer, and the steps
+  // since (-1: none yet)
   double nearest_ = 0;
   int blocked_steps_ = -1;
   double held_span_ = 0.06;  // the fingers' half span on the grasp PlanApproach chose
