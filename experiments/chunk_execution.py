@@ -20,7 +20,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from imitation import cached_evaluation, imitation_result
+from imitation import cached_evaluation, imitation_result, task_table
 from sft_curve import GIVERS, counts, paired, run_arguments, write_page
 
 
@@ -87,17 +87,13 @@ def page(data: dict) -> list[str]:
                     f"- {g}, {n} actions per call against the whole chunk: "
                     + paired(data["runs"][g][str(n)], data["runs"][g][full])
                 )
-    columns = [(g, str(n)) for g in givers for n in actions if str(n) in data["runs"][g]]
-    lines += [
-        "",
-        f"| {data['suite']} task | " + " | ".join(f"{g} {n}" for g, n in columns) + " |",
-        "|---:|" + "---:|" * len(columns),
+    columns = [
+        (f"{g} {n}", data["runs"][g][str(n)])
+        for g in givers
+        for n in actions
+        if str(n) in data["runs"][g]
     ]
-    for i, t in enumerate(data["tasks"]):
-        cells = [data["runs"][g][n]["tasks"][i] for g, n in columns]
-        lines.append(
-            f"| {t} | " + " | ".join(f"{c['successes']}/{c['trials']}" for c in cells) + " |"
-        )
+    lines += ["", *task_table(data["suite"], data["tasks"], columns)]
     return lines + [""]
 
 

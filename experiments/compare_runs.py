@@ -20,7 +20,7 @@ import argparse
 import json
 from pathlib import Path
 
-from imitation import imitation_result
+from imitation import imitation_result, task_table
 from sft_curve import GIVERS, ROOT, counts, paired, write_page
 
 
@@ -67,14 +67,12 @@ def page(data: dict) -> list[str]:
     lines.append("")
     for giver, (a, b) in data["results"].items():
         lines.append(f"- {giver}, {second} against {first}: " + paired(b, a))
-    columns = [(g, k) for g in data["results"] for k in (0, 1)]
-    header = " | ".join(f"{g}, {data['labels'][k]}" for g, k in columns)
-    lines += ["", f"| {data['suite']} task | {header} |", "|---:|" + "---:|" * len(columns)]
-    for i, t in enumerate(data["tasks"]):
-        cells = [data["results"][g][k]["tasks"][i] for g, k in columns]
-        lines.append(
-            f"| {t} | " + " | ".join(f"{c['successes']}/{c['trials']}" for c in cells) + " |"
-        )
+    columns = [
+        (f"{g}, {data['labels'][k]}", data["results"][g][k])
+        for g in data["results"]
+        for k in (0, 1)
+    ]
+    lines += ["", *task_table(data["suite"], data["tasks"], columns)]
     return lines + [""]
 
 

@@ -157,19 +157,24 @@ def table(suites: dict[str, dict]) -> list[str]:
     return rows
 
 
-def per_task(suite: str, s: dict) -> list[str]:
+def task_table(suite: str, tasks: list[int], columns: list[tuple[str, dict | None]]) -> list[str]:
+    """The per-task "successes/trials" table of evaluations on the same tasks: one column per
+    (header, evaluation), "-" where an evaluation is missing."""
     rows = [
-        f"| {suite} task | hiroc | SFT planner | oracle | flat |",
-        "|---|---:|---:|---:|---:|",
+        f"| {suite} task | " + " | ".join(h for h, _ in columns) + " |",
+        "|---:|" + "---:|" * len(columns),
     ]
-    by = {name: {t["task_id"]: t for t in r["tasks"]} for name, r in s["results"].items()}
-    for t in s["tasks"]:
-        cells = [
-            f"{by[name][t]['successes']}/{by[name][t]['trials']}" if name in by else "-"
-            for name, _, _ in POLICIES
-        ]
+    by = [{t["task_id"]: t for t in r["tasks"]} if r else {} for _, r in columns]
+    for t in tasks:
+        cells = [f"{b[t]['successes']}/{b[t]['trials']}" if t in b else "-" for b in by]
         rows.append(f"| {t} | " + " | ".join(cells) + " |")
     return rows
+
+
+def per_task(suite: str, s: dict) -> list[str]:
+    headers = {"hiroc": "hiroc", "sft-planner": "SFT planner", "oracle": "oracle", "flat": "flat"}
+    columns = [(headers[name], s["results"].get(name)) for name, _, _ in POLICIES]
+    return task_table(suite, s["tasks"], columns)
 
 
 PAIRS = (  # (a, b, what a against b measures), on the same episodes
