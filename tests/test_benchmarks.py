@@ -141,3 +141,17 @@ def test_two_jobs_benchmark_ratio(tmp_path):
     record = quick_record("two_jobs.py", tmp_path)
     assert_measured_ratios(record)
     assert [r["name"] for r in record["ratios"]] == ["two at once / alone (now)"]
+
+
+def test_the_machine_line_names_the_cpu_generation_and_its_vector_units():
+    from hiroc import __version__
+    from hiroc.utils.machine import cpu_name, describe
+
+    epyc = "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\n"
+    epyc += "model name\t: AMD EPYC\nflags\t\t: fpu avx2 avx512f avx512_bf16\n\nprocessor\t: 1\n"
+    assert cpu_name(epyc) == "AMD EPYC (family 26, model 2; AVX-512, bf16)"
+    older = "cpu family\t: 23\nmodel\t\t: 49\nmodel name\t: AMD EPYC\nflags\t\t: fpu avx2\n"
+    assert cpu_name(older) == "AMD EPYC (family 23, model 49; AVX2)"
+    assert cpu_name("model name\t: Some CPU\n") == "Some CPU"
+    assert cpu_name("processor\t: 0\n") is None
+    assert describe("torch x").endswith(f"cores, torch x, hiroc {__version__}")
