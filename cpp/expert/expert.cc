@@ -456,7 +456,10 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   travel = std::max(travel, above.z());
   Add(Vector3d(w.EefPos().x(), w.EefPos().y(), travel), now, -1, 0.03, 25);
   Add(Vector3d(above.x(), above.y(), travel), rot, -1, 0.015);
+  // down to the pre-grasp point, which can lie where a fixture's top stops the fingers (a
+  // bowl beside the stove): the descent from there slides them off it
   Add(above, rot, -1, 0.01);
+  queue_.back().onto_grasp = true;
   Add(point, rot, -1, 0.006, 40);
   queue_.back().speed = 0.6;
   queue_.back().onto_grasp = true;

@@ -40,8 +40,9 @@ class ScriptedExpert {
     int min_steps = 0;
     int max_steps = 60;
     bool until_grasped = false;  // done as soon as the grasp assist holds something
-    // the last stretch down onto a grasp: pressing on there gains nothing (the palm is on a tall
-    // bottle's top), so a blocked one ends within kBlockedGraspSteps
+    // the way down onto a grasp (to the pre-grasp point, and from it): pressing on there gains
+    // nothing (the palm is on a tall bottle's top, the fingers on the stove beside a bowl), so a
+    // blocked one ends within kBlockedGraspSteps
     bool onto_grasp = false;
   };
 

@@ -104,40 +104,42 @@ INSTANTIATE_TEST_SUITE_P(Libero, SolvesTask,
                                   std::to_string(std::get<1>(info.param));
                          });
 
-// The longest run of steps before the first grasp in which the expert commands the hand to move
-// but it moves less than a millimetre: pressed against an object (a tall bottle's top under the
-// palm).
-int LongestStallBeforeTheGrasp(TaskEnv* env, const std::vector<double>& init) {
+// The longest run of steps of the approach subgoal `approach` (its index in the plan) in which the
+// expert commands the hand to move but it moves less than a millimetre: pressed against something
+// (a tall bottle's top under the palm, the stove's top under the fingers).
+int LongestStallOfTheApproach(TaskEnv* env, const std::vector<double>& init, int approach) {
   env->Reset(init);
   ScriptedExpert expert(env, ExpertConfig{});
   expert.Reset();
   double action[7];
   int subgoal = 0, run = 0, longest = 0;
   for (int s = 0; s < env->spec().max_steps; ++s) {
-    if (!expert.Act(action, &subgoal)) break;
+    if (!expert.Act(action, &subgoal) || subgoal > approach) break;
     const Eigen::Vector3d before = env->world().EefPos();
     const StepResult r = env->Step(action);
     const double commanded = Eigen::Vector3d(action[0], action[1], action[2]).norm();
     const bool stalled = commanded > 0.2 && (env->world().EefPos() - before).norm() < 0.001;
-    run = stalled ? run + 1 : 0;
+    run = stalled && subgoal == approach ? run + 1 : 0;
     longest = std::max(longest, run);
-    if (env->world().grasped_object() >= 0 || r.success || r.truncated || r.physics_error) break;
+    if (r.success || r.truncated || r.physics_error) break;
   }
   return longest;
 }
 
 // A demo's frames while the hand is blocked on its way down to a grasp look alike, and what ends
-// them (a step count) is not in them: the expert closes within a few steps of being blocked, so
+// them (a step count) is not in them: the expert moves on within a few steps of being blocked, so
 // its demos hold few of them.
-TEST(ScriptedExpert, ClosesWithinAFewStepsOfABlockedDescentOntoAGrasp) {
-  // the tall bottles (object 2, 4, 7, 9; goal 2's wine bottle), whose tops stop the palm
-  for (const auto& [suite, id] :
-       {std::make_tuple(Suite::kObject, 2), std::make_tuple(Suite::kObject, 4),
-        std::make_tuple(Suite::kObject, 7), std::make_tuple(Suite::kObject, 9),
-        std::make_tuple(Suite::kGoal, 2)}) {
+TEST(ScriptedExpert, MovesOnWithinAFewStepsOfABlockedDescentOntoAGrasp) {
+  // the tall bottles (object 2, 4, 7, 9; goal 2's wine bottle), whose tops stop the palm, and
+  // goal 3's bowl beside the stove (its third subgoal), whose top stops the fingers on the way
+  // down to the pre-grasp point
+  for (const auto& [suite, id, approach] :
+       {std::make_tuple(Suite::kObject, 2, 0), std::make_tuple(Suite::kObject, 4, 0),
+        std::make_tuple(Suite::kObject, 7, 0), std::make_tuple(Suite::kObject, 9, 0),
+        std::make_tuple(Suite::kGoal, 2, 0), std::make_tuple(Suite::kGoal, 3, 2)}) {
     TaskEnv env(LoadTask(HIROC_BDDL_ROOT, suite, id));
     const std::vector<double> init = env.SampleInitState(11);
-    EXPECT_LE(LongestStallBeforeTheGrasp(&env, init), 6) << env.spec().name;
+    EXPECT_LE(LongestStallOfTheApproach(&env, init, approach), 6) << env.spec().name;
     EXPECT_TRUE(RunExpert(&env, init, ExpertConfig{}).success) << env.spec().name;
   }
 }
