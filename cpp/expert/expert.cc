@@ -33,12 +33,13 @@ constexpr double kHandClearance = 0.004;
 constexpr double kStillMove = 0.002;
 constexpr double kStillTurn = 0.02;
 constexpr int kStillSteps = 15;
-// ... and a descent onto a grasp, sooner: once it has come no nearer by kStillMove in
-// kBlockedGraspSteps (nearer, not moved: a blocked hand slides along what blocks it). While the
+// ... and the waypoints a blocked hand gains nothing by pressing on (the way down onto a grasp,
+// the carry to above a target), sooner: once it has come no nearer by kStillMove in
+// kBlockedSteps (nearer, not moved: a blocked hand slides along what blocks it). While the
 // hand is blocked, its frames all look alike and what ends them (a step count) is not in them, so
-// a policy that imitates the demo cannot tell when to close, and under greedy decoding it hovers
+// a policy that imitates the demo cannot tell when to move on, and under greedy decoding it stays
 // there for good.
-constexpr int kBlockedGraspSteps = 4;
+constexpr int kBlockedSteps = 4;
 constexpr int kGraspRetries = 2;  // approaches again after a lift that holds nothing
 // how clear of everything but its container an object set into a region must come down (m)
 constexpr double kPlaceClearance = 0.004;
@@ -459,10 +460,10 @@ void ScriptedExpert::PlanApproach(const tasks::Subgoal& g) {
   // down to the pre-grasp point, which can lie where a fixture's top stops the fingers (a
   // bowl beside the stove): the descent from there slides them off it
   Add(above, rot, -1, 0.01);
-  queue_.back().onto_grasp = true;
+  queue_.back().ends_when_blocked = true;
   Add(point, rot, -1, 0.006, 40);
   queue_.back().speed = 0.6;
-  queue_.back().onto_grasp = true;
+  queue_.back().ends_when_blocked = true;
 }
 
 bool ScriptedExpert::MakeRoom(const tasks::Subgoal& place) {
@@ -539,7 +540,10 @@ void ScriptedExpert::PlanMoveTo(const tasks::Subgoal& g) {
     queue_.back().speed = 0.6;
     return;
   }
+  // a target beyond the arm's reach (Spatial 6's far plate, the elbow at its limit) stops the
+  // hand short of it: the object is set down from there
   Add(Vector3d(center.x() - offset.x(), center.y() - offset.y(), z), w.EefRot(), 1, 0.01, 80);
+  queue_.back().ends_when_blocked = true;
 }
 
 void ScriptedExpert::PlanPlace(const tasks::Subgoal& g) {
@@ -718,7 +722,7 @@ void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
       Add(h - 0.12 * in, rot, -1, 0.015);
       Add(h + 0.002 * in, rot, -1, 0.005, 50);
       queue_.back().speed = 0.5;
-      queue_.back().onto_grasp = true;
+      queue_.back().ends_when_blocked = true;
       return;
     }
     Close(w.EefPos(), w.EefRot());
@@ -738,7 +742,7 @@ void ScriptedExpert::PlanArticulation(const tasks::Subgoal& g) {
       Add(h + Vector3d(0, 0, kPreGrasp), rot, -1, 0.01);
       Add(h, rot, -1, 0.005, 40);
       queue_.back().speed = 0.5;
-      queue_.back().onto_grasp = true;
+      queue_.back().ends_when_blocked = true;
       return;
     }
     Close(w.EefPos(), rot);
@@ -870,8 +874,8 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
   } else {
     ++blocked_steps_;
   }
-  const bool stuck = !wp.until_grasped && (still_steps_ >= kStillSteps ||
-                                           (wp.onto_grasp && blocked_steps_ >= kBlockedGraspSteps));
+  const bool blocked = wp.ends_when_blocked && blocked_steps_ >= kBlockedSteps;
+  const bool stuck = !wp.until_grasped && (still_steps_ >= kStillSteps || blocked);
   if ((steps_ >= wp.min_steps && (reached || stuck)) || steps_ >= wp.max_steps) {
     queue_.pop_front();
     steps_ = 0;

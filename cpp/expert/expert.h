@@ -40,10 +40,11 @@ class ScriptedExpert {
     int min_steps = 0;
     int max_steps = 60;
     bool until_grasped = false;  // done as soon as the grasp assist holds something
-    // the way down onto a grasp (to the pre-grasp point, and from it): pressing on there gains
-    // nothing (the palm is on a tall bottle's top, the fingers on the stove beside a bowl), so a
-    // blocked one ends within kBlockedGraspSteps
-    bool onto_grasp = false;
+    // a waypoint the hand gains nothing by pressing on when blocked: the way down onto a grasp
+    // (to the pre-grasp point, and from it; the palm on a tall bottle's top, the fingers on the
+    // stove beside a bowl) and the carry to above a target out of reach; it ends within
+    // kBlockedSteps of being blocked
+    bool ends_when_blocked = false;
   };
 
   void Plan(int index);

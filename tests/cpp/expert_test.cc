@@ -104,42 +104,44 @@ INSTANTIATE_TEST_SUITE_P(Libero, SolvesTask,
                                   std::to_string(std::get<1>(info.param));
                          });
 
-// The longest run of steps of the approach subgoal `approach` (its index in the plan) in which the
-// expert commands the hand to move but it moves less than a millimetre: pressed against something
-// (a tall bottle's top under the palm, the stove's top under the fingers).
-int LongestStallOfTheApproach(TaskEnv* env, const std::vector<double>& init, int approach) {
+// The longest run of steps of the plan's subgoal `index` in which the expert commands the hand to
+// move but it moves less than a millimetre: pressed against something (a tall bottle's top under
+// the palm, the stove's top under the fingers) or stretched to the arm's reach.
+int LongestStallOfTheSubgoal(TaskEnv* env, const std::vector<double>& init, int index) {
   env->Reset(init);
   ScriptedExpert expert(env, ExpertConfig{});
   expert.Reset();
   double action[7];
   int subgoal = 0, run = 0, longest = 0;
   for (int s = 0; s < env->spec().max_steps; ++s) {
-    if (!expert.Act(action, &subgoal) || subgoal > approach) break;
+    if (!expert.Act(action, &subgoal) || subgoal > index) break;
     const Eigen::Vector3d before = env->world().EefPos();
     const StepResult r = env->Step(action);
     const double commanded = Eigen::Vector3d(action[0], action[1], action[2]).norm();
     const bool stalled = commanded > 0.2 && (env->world().EefPos() - before).norm() < 0.001;
-    run = stalled && subgoal == approach ? run + 1 : 0;
+    run = stalled && subgoal == index ? run + 1 : 0;
     longest = std::max(longest, run);
     if (r.success || r.truncated || r.physics_error) break;
   }
   return longest;
 }
 
-// A demo's frames while the hand is blocked on its way down to a grasp look alike, and what ends
-// them (a step count) is not in them: the expert moves on within a few steps of being blocked, so
-// its demos hold few of them.
-TEST(ScriptedExpert, MovesOnWithinAFewStepsOfABlockedDescentOntoAGrasp) {
-  // the tall bottles (object 2, 4, 7, 9; goal 2's wine bottle), whose tops stop the palm, and
-  // goal 3's bowl beside the stove (its third subgoal), whose top stops the fingers on the way
-  // down to the pre-grasp point
-  for (const auto& [suite, id, approach] :
-       {std::make_tuple(Suite::kObject, 2, 0), std::make_tuple(Suite::kObject, 4, 0),
-        std::make_tuple(Suite::kObject, 7, 0), std::make_tuple(Suite::kObject, 9, 0),
-        std::make_tuple(Suite::kGoal, 2, 0), std::make_tuple(Suite::kGoal, 3, 2)}) {
+// A demo's frames while the hand is blocked look alike, and what ends them (a step count) is not in
+// them: on its way down to a grasp and on a carry, the expert moves on within a few steps of being
+// blocked, so its demos hold few of them.
+TEST(ScriptedExpert, MovesOnWithinAFewStepsOfBeingBlocked) {
+  // (suite, task, subgoal): the approach to the tall bottles (object 2, 4, 7, 9; goal 2's wine
+  // bottle), whose tops stop the palm; to goal 3's bowl beside the stove, whose top stops the
+  // fingers on the way down to the pre-grasp point; Spatial 6's carry to a plate beyond reach
+  // (15-17 blocked steps on about half its sampled states before the rule, seed 6 among them)
+  for (const auto& [suite, id, subgoal, seed] :
+       {std::make_tuple(Suite::kObject, 2, 0, 11), std::make_tuple(Suite::kObject, 4, 0, 11),
+        std::make_tuple(Suite::kObject, 7, 0, 11), std::make_tuple(Suite::kObject, 9, 0, 11),
+        std::make_tuple(Suite::kGoal, 2, 0, 11), std::make_tuple(Suite::kGoal, 3, 2, 11),
+        std::make_tuple(Suite::kSpatial, 6, 2, 6)}) {
     TaskEnv env(LoadTask(HIROC_BDDL_ROOT, suite, id));
-    const std::vector<double> init = env.SampleInitState(11);
-    EXPECT_LE(LongestStallOfTheApproach(&env, init, approach), 6) << env.spec().name;
+    const std::vector<double> init = env.SampleInitState(seed);
+    EXPECT_LE(LongestStallOfTheSubgoal(&env, init, subgoal), 6) << env.spec().name;
     EXPECT_TRUE(RunExpert(&env, init, ExpertConfig{}).success) << env.spec().name;
   }
 }
