@@ -26,7 +26,8 @@ def test_every_stage_runs_and_leaves_its_outputs(micro_run):
     state = json.loads((out / "run.json").read_text())
     assert list(state["stages"]) == list(STAGES)
     assert all(s["done"] for s in state["stages"].values())
-    assert all(state["stages"][s]["train_seconds"] > 0 for s in ("planner", "executor"))
+    # recorded, rounded to 0.1 s: a micro SFT on a fast machine can round to 0.0
+    assert all(state["stages"][s]["train_seconds"] >= 0 for s in ("planner", "executor"))
     for path in ("data", "plan/plan.json", "planner/checkpoint", "planner_cv.json",
                  "executor/checkpoint", "planner_dagger/checkpoint", "rl/checkpoint",
                  "rl/metrics.jsonl", "eval/executor.json", "eval/system.json",
