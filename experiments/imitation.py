@@ -47,7 +47,7 @@ def suite_run(suite: str, args) -> dict:
     from hiroc.train.trained import load_planner
 
     out = Path(args.runs) / suite
-    run = Run(out, suite, args.preset)
+    run = Run(out, suite, args.preset, overrides=args.set)
     if args.tasks:
         run.run = dataclasses.replace(run.run, task_ids=args.tasks)
     if args.data and not (out / "data").exists():
@@ -228,6 +228,11 @@ def main() -> int:
     p.add_argument("--suites", nargs="+", default=["spatial", "object", "goal", "long"])
     p.add_argument("--tasks", nargs="+", type=int, help="task ids (default: the preset's)")
     p.add_argument("--preset", default="small")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+        help="override one setting of the preset, as `hiroc run --set` (repeatable), e.g. "
+        "executor.seed=1: another draw of the same recipe",
+    )  # fmt: skip
     p.add_argument("--runs", default="runs/imitation", help="RUN_ROOT: one run folder per suite")
     p.add_argument("--data", help="a `hiroc data generate` folder to reuse (one per suite run)")
     p.add_argument("--trials", type=int, default=50, help="fixed init states per task")
@@ -255,6 +260,7 @@ def main() -> int:
         (results / f"{args.name}.json").write_text(json.dumps(suites, indent=1))
         chosen = (  # the options that change what the page holds, where given
             (f" --tasks {' '.join(map(str, args.tasks))}" if args.tasks else "")
+            + "".join(f" --set {item}" for item in args.set)
             + (f" --policies {' '.join(args.policies)}" if args.policies != every else "")
         )
         lines = [
