@@ -1,17 +1,18 @@
-"""Two imitation.py runs of one suite that differ in one thing (the expert that recorded the demos,
-a preset edit), compared on the same episodes: for each giver (the run's planner, the oracle
-subgoal), both runs' success with its Wilson 95% interval, the exact McNemar test of the second
-against the first, and the per-task table. Reads imitation.py's cached evaluations; evaluates
-nothing. Writes docs/results/NAME.{md,json}.
+"""Imitation.py runs of one suite that differ in one thing (the expert that recorded the demos, a
+preset edit, the SFT seed), compared on the same episodes: for each giver (the run's planner, the
+oracle subgoal), every run's success with its Wilson 95% interval, the exact McNemar test of each
+run against the first, the spread over the runs, and the per-task table. Reads imitation.py's
+cached evaluations; evaluates nothing. Writes docs/results/NAME.{md,json}.
 
     python experiments/imitation.py --suites object --runs runs/before       # each run first
     python experiments/imitation.py --suites object --runs runs/after
     python experiments/compare_runs.py --runs runs/before/object runs/after/object \\
         --labels "15-step stall" "4-step blocked grasp" --givers planner oracle
 
-Protocol (docs/method.md): greedy, the 50 fixed init states of every task, LIBERO's 10 no-op
-steps on top of the step limit, success with its Wilson 95% interval; demos from seeded training
-init states only.
+Draws of one recipe (`imitation.py --set executor.seed=K`, one run folder each) give the spread
+that a single training's result carries beyond its Wilson interval. Protocol (docs/method.md):
+greedy, the 50 fixed init states of every task, LIBERO's 10 no-op steps on top of the step limit,
+success with its Wilson 95% interval; demos from seeded training init states only.
 """
 
 from __future__ import annotations
@@ -20,12 +21,13 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
 from imitation import imitation_result, task_table
 from sft_curve import GIVERS, ROOT, counts, paired, write_page
 
 
 def gather(args) -> dict:
-    """Both runs' evaluations for each giver, on the same episodes (SystemExit where one lacks
+    """Every run's evaluations for each giver, on the same episodes (SystemExit where one lacks
     it, or the runs are of different suites or tasks)."""
     from hiroc.pipeline import Run
 
@@ -49,6 +51,7 @@ def gather(args) -> dict:
         "preset": runs[0].preset,
         "tasks": runs[0].run.task_ids,
         "labels": args.labels,
+        "executor_seeds": [r.executor_cfg.seed for r in runs],
         "executor_sft_seconds": [s.get("train_seconds", s["seconds"]) for s in sft],
         "results": results,
     }
@@ -57,40 +60,53 @@ def gather(args) -> dict:
 def page(data: dict) -> list[str]:
     from hiroc.utils.stats import rate_with_interval
 
-    first, second = data["labels"]
-    lines = [f"| giver | {first} | {second} |", "|---|---:|---:|"]
-    for giver, (a, b) in data["results"].items():
-        lines.append(
-            f"| {GIVERS[giver]} | {rate_with_interval(*counts(a))} | "
-            f"{rate_with_interval(*counts(b))} |"
-        )
+    labels = data["labels"]
+    lines = [f"| giver | {' | '.join(labels)} |", "|---|" + "---:|" * len(labels)]
+    for giver, runs in data["results"].items():
+        cells = " | ".join(rate_with_interval(*counts(r)) for r in runs)
+        lines.append(f"| {GIVERS[giver]} | {cells} |")
     lines.append("")
-    for giver, (a, b) in data["results"].items():
-        lines.append(f"- {giver}, {second} against {first}: " + paired(b, a))
+    for giver, (first, *others) in data["results"].items():
+        for label, r in zip(labels[1:], others):
+            lines.append(f"- {giver}, {label} against {labels[0]}: " + paired(r, first))
+    if len(labels) > 2:
+        lines += [spread_line(giver, runs) for giver, runs in data["results"].items()]
     columns = [
-        (f"{g}, {data['labels'][k]}", data["results"][g][k])
-        for g in data["results"]
-        for k in (0, 1)
+        (f"{g}, {label}", r)
+        for g, runs in data["results"].items()
+        for label, r in zip(labels, runs)
     ]
     lines += ["", *task_table(data["suite"], data["tasks"], columns)]
     return lines + [""]
+
+
+def spread_line(giver: str, runs: list[dict]) -> str:
+    """The mean and spread of success over the runs, beside the binomial standard deviation of
+    one run's measurement at that mean: a spread far above it is the training's, not the
+    episodes'."""
+    rates = np.array([k / n for k, n in map(counts, runs)])
+    n = counts(runs[0])[1]
+    mean = rates.mean()
+    binomial = np.sqrt(mean * (1 - mean) / n)
+    return (
+        f"- {giver}, over the {len(runs)} runs: mean {100 * mean:.1f}%, standard deviation "
+        f"{100 * rates.std(ddof=1):.1f} points, range {100 * rates.min():.1f}-"
+        f"{100 * rates.max():.1f}%; one run's {n} episodes alone would give a standard "
+        f"deviation of {100 * binomial:.1f} points"
+    )
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--runs",
-        nargs=2,
+        nargs="+",
         required=True,
-        metavar=("FIRST", "SECOND"),
-        help="two imitation.py suite run folders (run.json), the reference first",
+        metavar="RUN",
+        help="two or more imitation.py suite run folders (run.json), the reference first",
     )
     p.add_argument(
-        "--labels",
-        nargs=2,
-        required=True,
-        metavar=("FIRST", "SECOND"),
-        help="what each run is, for the tables",
+        "--labels", nargs="+", required=True, metavar="LABEL", help="what each run is, in order"
     )
     p.add_argument("--givers", nargs="+", choices=list(GIVERS), default=["planner", "oracle"])
     p.add_argument("--trials", type=int, default=50, help="fixed init states per task")
@@ -98,26 +114,34 @@ def main() -> int:
     p.add_argument("--results", default=str(ROOT / "docs" / "results"))
     p.add_argument("--notes", help="a markdown file put under the tables (the reading of them)")
     args = p.parse_args()
+    if len(args.runs) < 2 or len(args.labels) != len(args.runs):
+        p.error(
+            f"--runs: two or more, and as many --labels ({len(args.runs)} runs, "
+            f"{len(args.labels)} labels)"
+        )
     data = gather(args)
     results = Path(args.results)
     results.mkdir(parents=True, exist_ok=True)
     (results / f"{args.name}.json").write_text(json.dumps(data, indent=1))
     intro = (
-        f"{data['suite']}, tasks {data['tasks']}: two runs of the same preset that differ in one "
-        f"thing ({data['labels'][0]}; {data['labels'][1]}), the subgoal-aligned executor of each "
+        f"{data['suite']}, tasks {data['tasks']}: {len(args.runs)} runs of the same preset that "
+        f"differ in one thing ({'; '.join(data['labels'])}), the subgoal-aligned executor of each "
         f"evaluated on the same episodes. Greedy, {args.trials} fixed init states per task, "
         "LIBERO's 10 no-op steps on top of the step limit, success with its Wilson 95% interval; "
         "demos from seeded training init states only (docs/method.md)."
     )
     labels = " ".join(f'"{label}"' for label in args.labels)
+    runs = " ".join(f"RUN{k + 1}" for k in range(len(args.runs)))
     command = (
-        f"python experiments/compare_runs.py --runs FIRST SECOND --labels {labels} "
+        f"python experiments/compare_runs.py --runs {runs} --labels {labels} "
         f"--givers {' '.join(args.givers)}"
     )
     sft = ", ".join(
         f"{label}: {s / 60:.0f} min" for label, s in zip(args.labels, data["executor_sft_seconds"])
     )
-    write_page(results, args, intro, command, data["preset"], f"executor SFT {sft}", page(data))
+    seeds = f"executor SFT seeds {', '.join(map(str, data['executor_seeds']))}"
+    wall = f"executor SFT {sft}"
+    write_page(results, args, intro, command, data["preset"], wall, page(data), seeds)
     return 0
 
 

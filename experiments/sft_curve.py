@@ -187,7 +187,9 @@ def run_arguments(doc: str, name: str, outputs: str) -> argparse.ArgumentParser:
     return p
 
 
-def write_page(results: Path, args, intro: str, command: str, preset: str, wall: str, body):
+def write_page(
+    results: Path, args, intro: str, command: str, preset: str, wall: str, body, seed="seed 0"
+):
     """results/NAME.md: the title, what was measured, the command that made it (with --name
     and --notes), the preset, seed, machine and wall-clock, the body, then the notes file; the
     page is printed too."""
@@ -195,7 +197,7 @@ def write_page(results: Path, args, intro: str, command: str, preset: str, wall:
     machine = describe(f"torch {torch.__version__}")
     lines = [
         f"# {args.name}", "", intro, "", f"    {command} --name {args.name}{notes}", "",
-        f"Preset `{preset}`, seed 0; machine: {machine}; {wall}.", "", *body,
+        f"Preset `{preset}`, {seed}; machine: {machine}; {wall}.", "", *body,
     ]  # fmt: skip
     if args.notes:
         lines += [Path(args.notes).read_text().rstrip("\n"), ""]

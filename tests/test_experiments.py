@@ -101,10 +101,14 @@ def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path
     out = run_script(
         "imitation.py", "--suites", "spatial", "--preset", str(micro_preset), "--trials", "1",
         "--runs", str(tmp_path / "runs"), "--results", str(res), "--name", "imit",
-        "--notes", str(notes), "--tasks", "0", "1",
+        "--notes", str(notes), "--tasks", "0", "1", "--set", "executor.seed=0",
     )  # fmt: skip
     page = (res / "imit.md").read_text()
-    assert "What the table shows." in page and "--tasks 0 1 --name imit --notes" in page
+    assert "What the table shows." in page
+    assert "--tasks 0 1 --set executor.seed=0 --name imit --notes" in page
+    # the override reaches the run (recorded there, so the scripts below open it with it)
+    run_json = json.loads((tmp_path / "runs" / "spatial" / "run.json").read_text())
+    assert run_json["overrides"] == ["executor.seed=0"]
     assert "--policies" not in page  # all of them: the default
     for policy in ("hiroc", "SFT planner", "oracle", "flat"):
         assert policy in page, policy
@@ -151,19 +155,26 @@ def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path
         run_script(
             "chunk_execution.py", "--run", str(tmp_path / "runs" / "spatial"), "--actions", "9"
         )
-    # two runs compared on the same episodes: here the run against itself, nothing gained or lost
-    both = [str(tmp_path / "runs" / "spatial")] * 2
+    # runs compared on the same episodes: here the run against itself, nothing gained or lost,
+    # and no spread over the three
+    three = [str(tmp_path / "runs" / "spatial")] * 3
     run_script(
-        "compare_runs.py", "--runs", *both, "--labels", "first", "second", "--trials", "1",
-        "--results", str(res), "--name", "cmp",
+        "compare_runs.py", "--runs", *three, "--labels", "first", "second", "third",
+        "--trials", "1", "--results", str(res), "--name", "cmp",
     )  # fmt: skip
     cmp = json.loads((res / "cmp.json").read_text())
-    assert cmp["results"]["oracle"] == [spatial["results"]["oracle"]] * 2
+    assert cmp["results"]["oracle"] == [spatial["results"]["oracle"]] * 3
+    assert cmp["executor_seeds"] == [0, 0, 0]
     page = (res / "cmp.md").read_text()
     assert "oracle, second against first: 0 episodes gained, 0 lost" in page
-    assert "| spatial task | planner, first |" in page and '--labels "first" "second"' in page
+    assert "oracle, third against first: 0 episodes gained, 0 lost" in page
+    assert "oracle, over the 3 runs: mean" in page and "standard deviation 0.0 points" in page
+    assert "| spatial task | planner, first |" in page and "| planner, third |" in page
+    assert '--labels "first" "second" "third"' in page and "executor SFT seeds 0, 0, 0" in page
+    with pytest.raises(AssertionError, match="as many --labels"):
+        run_script("compare_runs.py", "--runs", *three, "--labels", "a", "b")
     with pytest.raises(AssertionError, match="has not evaluated the planner on 2 init states"):
-        run_script("compare_runs.py", "--runs", *both, "--labels", "a", "b", "--trials", "2")
+        run_script("compare_runs.py", "--runs", *three[:2], "--labels", "a", "b", "--trials", "2")
 
 
 def test_crossing_extrapolates_on_log_steps():
