@@ -181,6 +181,14 @@ def _sft_rank(rank: int, world: int, port: int, demos: str, out: str) -> None:
     cfg = PlannerSftConfig(model=PlannerConfig(d_model=32, n_layers=1, n_heads=2), steps=4)
     model, _, _ = train_planner(samples, cfg)
     torch.save(torch.cat([p.detach().flatten() for p in model.parameters()]), f"{out}/{rank}.pt")
+    # the all-reduce itself, against the formula: rank r's gradients are all r + 1
+    from hiroc.train.loop import average_gradients
+
+    toy = torch.nn.Linear(2, 3)
+    for p in toy.parameters():
+        p.grad = torch.full_like(p, rank + 1.0)
+    average_gradients(toy, world)
+    torch.save([p.grad for p in toy.parameters()], f"{out}/grad{rank}.pt")
     dist.destroy_process_group()
     end_spawned_rank()
 
@@ -196,6 +204,10 @@ def test_sft_under_two_gloo_ranks_keeps_the_ranks_in_step(demos, tmp_path):
         port = s.getsockname()[1]
     mp.spawn(_sft_rank, args=(2, port, str(demos), str(tmp_path)), nprocs=2)
     assert torch.equal(torch.load(tmp_path / "0.pt"), torch.load(tmp_path / "1.pt"))
+    for rank in (0, 1):  # the mean of 1 and 2, in every parameter's shape
+        grads = torch.load(tmp_path / f"grad{rank}.pt")
+        assert [g.shape for g in grads] == [(3, 2), (3,)]
+        assert all(torch.equal(g, torch.full_like(g, 1.5)) for g in grads)
 
 
 def test_a_failed_folder_write_leaves_the_previous_folder_whole(tmp_path):

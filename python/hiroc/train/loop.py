@@ -369,10 +369,7 @@ def fit(
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if world > 1 and not sharded:
-            for p in model.parameters():
-                if p.grad is not None:
-                    dist.all_reduce(p.grad)
-                    p.grad /= world
+            average_gradients(model, world)
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         opt.step()
         if ema is not None:
@@ -458,6 +455,19 @@ def _reshard_optimizer(opt: torch.optim.Optimizer) -> None:
 
 
 @torch.no_grad()
+def average_gradients(model: torch.nn.Module, world: int) -> None:
+    """The gradients averaged over the ranks in one all-reduce of them all, flattened: one
+    call per parameter costs gloo more than the step itself on a small model."""
+    import torch.distributed as dist
+
+    grads = [p.grad for p in model.parameters() if p.grad is not None]
+    flat = torch.cat([g.reshape(-1) for g in grads])
+    dist.all_reduce(flat)
+    flat /= world
+    for g, avg in zip(grads, flat.split([g.numel() for g in grads])):
+        g.copy_(avg.view_as(g))
+
+
 def update_ema(ema: dict[str, torch.Tensor], model: torch.nn.Module, decay: float, step: int):
     """ema <- d ema + (1 - d) weights, with d = min(decay, (1 + step) / (10 + step)) so that the
     average forgets the random initialisation quickly; buffers are copied."""
