@@ -61,6 +61,46 @@ def test_decode_inverts_encode_within_one_bin(rng):
     assert np.all(err <= width + 1e-6)
 
 
+def test_bounds_normalization_is_the_formula_on_min_and_max(rng):
+    """OpenVLA-OFT's `bounds`: the same formula with the data's min and max for q01 and q99, so
+    the actions beyond q01/q99 (clipped by the default, `bounds_q99`) keep their values."""
+    train = libero_like(rng, 5000)
+    train[:20, 3] = 0.95  # a rare large rotation, beyond q99
+    q99 = ActionTokenizer.from_actions(train)
+    tok = ActionTokenizer(q99.stats, 32000, normalization="bounds")
+    s = tok.stats
+    x = rng.uniform(s.min, s.max, size=(2000, 7)).astype(np.float32)
+    x[:, 6] = np.clip(x[:, 6], -1, 1)
+    np.testing.assert_array_equal(tok.encode(x), reference_encode(x, s.min, s.max, s.mask, 32000))
+    back = tok.decode(tok.encode(x))
+    np.testing.assert_allclose(
+        back, reference_decode(tok.encode(x), s.min, s.max, s.mask, 32000), rtol=0, atol=1e-7
+    )
+    width = np.where(s.mask, (s.max - s.min) / 255, 2 / 255)
+    assert np.all(np.abs(back - x) <= width + 1e-6)
+    big = np.zeros((1, 7), np.float32)
+    big[0, 3] = 0.95
+    assert abs(tok.decode(tok.encode(big))[0, 3] - 0.95) <= width[3]
+    assert q99.decode(q99.encode(big))[0, 3] <= s.q99[3] + 1e-6  # the default clips it
+    assert q99.normalization == "bounds_q99" and "bounds)" in repr(tok)
+
+
+def test_the_normalization_is_saved_and_checked(tmp_path, rng):
+    tok = ActionTokenizer(ActionTokenizer.from_actions(libero_like(rng, 500)).stats, 256, "bounds")
+    back = ActionTokenizer.load(tok.save(tmp_path / "s.json"))
+    assert back.normalization == "bounds"
+    x = libero_like(rng, 40)
+    np.testing.assert_array_equal(back.encode(x), tok.encode(x))
+    entry = tok.to_dict()
+    del entry["tokenizer"]["normalization"]  # a file of OpenVLA's or an older hiroc's
+    assert ActionTokenizer.from_dict(entry).normalization == "bounds_q99"
+    entry["tokenizer"]["normalization"] = "normal"
+    with pytest.raises(ValueError, match="normalization must be one of bounds_q99, bounds"):
+        ActionTokenizer.from_dict(entry, "s.json")
+    with pytest.raises(ValueError, match="normalization must be one of"):
+        ActionTokenizer(tok.stats, normalization="q99")
+
+
 def test_edges_are_numpy_linspace():
     tok = ActionTokenizer.from_actions(np.zeros((2, 7), np.float32))
     np.testing.assert_array_equal(tok.bin_edges, np.linspace(-1, 1, 256))

@@ -361,6 +361,32 @@ def test_a_resume_with_other_settings_is_refused_naming_them(demos, tmp_path, ca
     assert "checkpoint was made with other settings (config." in capsys.readouterr().err
 
 
+def test_the_action_normalization_reaches_the_checkpoint_and_older_ones_resume(
+    demos, tmp_path, capsys
+):
+    def train(out: str, *more: str) -> int:
+        argv = ["train", "executor", "--data", str(demos), "--out", str(tmp_path / out)]
+        return main([*argv, "--steps", "2", *more])
+
+    assert train("e", "--set", "executor.action_normalization=bounds") == 0
+    assert load_executor(tmp_path / "e").action_tokenizer.normalization == "bounds"
+    capsys.readouterr()
+    assert train("e") == 2  # the default, bounds_q99, is another setting
+    assert 'config.action_normalization: "bounds" there, "bounds_q99" now' in (
+        capsys.readouterr().err
+    )
+    # a checkpoint of an older hiroc records neither field: it was made with bounds_q99
+    assert train("old") == 0
+    trainer = tmp_path / "old" / "checkpoint" / "trainer.json"
+    state = json.loads(trainer.read_text())
+    del state["config"]["action_normalization"], state["action_stats"]["tokenizer"]["normalization"]
+    trainer.write_text(json.dumps(state))
+    assert train("old") == 0
+    assert load_executor(tmp_path / "old").action_tokenizer.normalization == "bounds_q99"
+    with pytest.raises(ValueError, match="action_normalization must be one of bounds_q99, bounds"):
+        load_preset("tiny", "executor", ["executor.action_normalization=q99"])
+
+
 def test_a_damaged_checkpoint_is_named(demos, tmp_path, capsys):
     run = tmp_path / "p"
     argv = ["train", "planner", "--data", str(demos), "--out", str(run), "--steps", "2"]

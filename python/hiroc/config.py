@@ -50,6 +50,7 @@ ADDED = {
     "run.planner_dagger_rounds": 0,
     "run.planner_dagger_episodes": 64,
     "run.planner_dagger_steps": 300,
+    "executor.action_normalization": "bounds_q99",
 }
 
 

@@ -3,7 +3,10 @@
 
 Each action dimension is normalized with the dataset's 1st/99th percentiles to [-1, 1]
 (`2 (x - q01) / (q99 - q01 + 1e-8) - 1`, clipped; a dimension with q01 == q99 maps to 0), except
-masked-out dimensions (the gripper), which pass through and are only clipped. The normalized value
+masked-out dimensions (the gripper), which pass through and are only clipped. That is OpenVLA-OFT's
+`bounds_q99` normalization; its `bounds` (`normalization="bounds"`) uses the dataset's min and max
+in their place, so that no action of the data is clipped (OpenVLA-OFT, prismatic/vla/constants.py:
+NormalizationType). The normalized value
 is binned with np.digitize over `linspace(-1, 1, 256)` and the token is `vocab_end - bin`, so the
 256 action tokens are `[vocab_end - 256, vocab_end)`. With the default `vocab_end=256` tokens are
 0..255 and index a 256-way action head directly. Decoding maps a token to the centre of its bin
@@ -23,6 +26,8 @@ from hiroc import _core
 from hiroc.utils.io import atomic_write_json, read_json
 
 NUM_BINS: int = _core.NUM_BINS
+# OpenVLA-OFT's names: the bounds an action dimension is normalized with to [-1, 1]
+NORMALIZATIONS = {"bounds_q99": ("q01", "q99"), "bounds": ("min", "max")}
 _STAT_KEYS = ("q01", "q99", "mean", "std", "min", "max")
 
 
@@ -105,15 +110,25 @@ class ActionTokenizer:
     read them in place (no copy) and release the GIL; large batches use the core's threads.
     """
 
-    def __init__(self, stats: ActionStats, vocab_end: int = NUM_BINS) -> None:
+    def __init__(
+        self, stats: ActionStats, vocab_end: int = NUM_BINS, normalization: str = "bounds_q99"
+    ) -> None:
         if not isinstance(stats, ActionStats):
             raise TypeError("stats must be an ActionStats")
         if int(vocab_end) < NUM_BINS:
             raise ValueError(f"vocab_end must be >= {NUM_BINS}, got {vocab_end}")
+        if normalization not in NORMALIZATIONS:
+            raise ValueError(
+                f"normalization must be one of {', '.join(NORMALIZATIONS)}, got {normalization!r}"
+            )
         self.stats = stats
+        self.normalization = normalization
         core_stats = _core.ActionStats()
         for key in _STAT_KEYS:
             setattr(core_stats, key, getattr(stats, key).tolist())
+        # the core normalizes with its q01 and q99: they carry the bounds chosen
+        low, high = NORMALIZATIONS[normalization]
+        core_stats.q01, core_stats.q99 = getattr(stats, low).tolist(), getattr(stats, high).tolist()
         core_stats.mask = stats.mask.astype(np.uint8).tolist()
         self._core = _core.ActionTokenizer(core_stats, int(vocab_end))
 
@@ -191,7 +206,11 @@ class ActionTokenizer:
         return {
             "action": self.stats.to_dict(),
             "num_transitions": int(self.stats.num_transitions),
-            "tokenizer": {"num_bins": NUM_BINS, "vocab_end": self.vocab_end},
+            "tokenizer": {
+                "num_bins": NUM_BINS,
+                "vocab_end": self.vocab_end,
+                "normalization": self.normalization,
+            },
         }
 
     @classmethod
@@ -225,13 +244,20 @@ class ActionTokenizer:
             )
         except (TypeError, ValueError) as e:
             raise ValueError(f"{where}.action: {e}") from e
-        vocab_end = int(entry.get("tokenizer", {}).get("vocab_end", NUM_BINS))
-        return cls(stats, vocab_end)
+        tokenizer = entry.get("tokenizer", {})
+        # files without the field (OpenVLA's, older hiroc's) are bounds_q99
+        normalization = tokenizer.get("normalization", "bounds_q99")
+        if normalization not in NORMALIZATIONS:
+            raise ValueError(
+                f"{where}.tokenizer.normalization must be one of {', '.join(NORMALIZATIONS)}, "
+                f"got {normalization!r}"
+            )
+        return cls(stats, int(tokenizer.get("vocab_end", NUM_BINS)), normalization)
 
     def __repr__(self) -> str:
         return (
             f"ActionTokenizer(dim={self.dim}, bins={NUM_BINS}, "
-            f"tokens=[{self.vocab_start}, {self.vocab_end}))"
+            f"tokens=[{self.vocab_start}, {self.vocab_end}), {self.normalization})"
         )
 
 

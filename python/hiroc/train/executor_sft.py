@@ -31,7 +31,7 @@ from hiroc.models.executor import (
 )
 from hiroc.models.hf_executor import HfExecutorConfig
 from hiroc.models.text import TextTokenizer
-from hiroc.tokenizer import ActionTokenizer
+from hiroc.tokenizer import NORMALIZATIONS, ActionTokenizer
 from hiroc.train.loop import CHECKPOINT_EVERY, SftConfig, fit, rank_and_world, read_trainer_json
 from hiroc.train.trained import executor_fields, load_executor
 
@@ -44,12 +44,20 @@ class ExecutorSftConfig(SftConfig):
     augment: Augment = field(default_factory=Augment)
     backend: str = "builtin"  # or "hf": a transformers VLM from a local folder (model_path)
     hf: HfExecutorConfig = field(default_factory=HfExecutorConfig)
+    # the bounds of the action bins (hiroc.tokenizer): OpenVLA-OFT's bounds_q99 clips the 1% of
+    # actions beyond q01/q99; bounds keeps the data's whole range
+    action_normalization: str = "bounds_q99"
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.backend not in BACKENDS:
             raise ValueError(
                 f"executor backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}"
+            )
+        if self.action_normalization not in NORMALIZATIONS:
+            raise ValueError(
+                f"executor action_normalization must be one of {', '.join(NORMALIZATIONS)}, "
+                f"got {self.action_normalization!r}"
             )
 
 
@@ -115,9 +123,10 @@ def train_executor(
         raise ValueError("no executor samples to train on")
     _check_resumable(run_dir, cfg.backend, model_path)
     sharded = False
+    vocab_end = action_tokenizer.vocab_end
     if cfg.backend == hf_executor.BACKEND:
         model, tok = hf_executor.build_hf_executor(model_path, cfg.hf, device, seed=cfg.seed)
-        action_tokenizer = ActionTokenizer(action_tokenizer.stats, vocab_end=model.vocab_size)
+        vocab_end = model.vocab_size
         if rank_and_world()[1] > 1:
             hf.shard(model)
             sharded = True
@@ -125,6 +134,7 @@ def train_executor(
         tok = tokenizer or TextTokenizer.train()
         torch.manual_seed(cfg.seed)
         model = ExecutorModel(cfg.model, tok.vocab_size)
+    action_tokenizer = ActionTokenizer(action_tokenizer.stats, vocab_end, cfg.action_normalization)
     sigma = cfg.augment.label_sigma
     losses = fit(
         model,

@@ -17,6 +17,7 @@ would have. The run folder is locked while a run writes it."""
 from __future__ import annotations
 
 # torch.distributed pieces and the metrics writer load where used (start-up of a plain run).
+import copy
 import functools
 import inspect
 import json
@@ -236,13 +237,36 @@ def resume_state(
     state = load_checkpoint(run_dir)
     if state is not None:
         check_settings(
-            {k: state[k] for k in settings if k in state},
+            _with_added({k: state[k] for k in settings if k in state}, settings),
             settings,
             f"{run_dir}/checkpoint",
             "train into another folder, or remove this one to start afresh",
             ignore,
         )
     return state
+
+
+# settings a checkpoint records that older hiroc did not, with the value that does what it did
+ADDED_TO_CHECKPOINTS = {
+    ("config", "action_normalization"): "bounds_q99",
+    ("action_stats", "tokenizer", "normalization"): "bounds_q99",
+}
+
+
+def _with_added(recorded: dict, wanted: dict) -> dict:
+    """`recorded` (a copy) with each of ADDED_TO_CHECKPOINTS filled in where `wanted` has the
+    setting and `recorded` has its section but not the setting."""
+    recorded = copy.deepcopy(recorded)
+    for path, value in ADDED_TO_CHECKPOINTS.items():
+        have, want = recorded, wanted
+        for key in path[:-1]:
+            have, want = have.get(key), want.get(key)
+            if not isinstance(have, dict) or not isinstance(want, dict):
+                break
+        else:
+            if path[-1] in want:
+                have.setdefault(path[-1], value)
+    return recorded
 
 
 def load_weights(module: torch.nn.Module, weights: dict, where: str) -> None:
