@@ -10,9 +10,12 @@ cached evaluations; evaluates nothing. Writes docs/results/NAME.{md,json}.
         --labels "15-step stall" "4-step blocked grasp" --givers planner oracle
 
 Draws of one recipe (`imitation.py --set executor.seed=K`, one run folder each) give the spread
-that a single training's result carries beyond its Wilson interval. Protocol (docs/method.md):
-greedy, the 50 fixed init states of every task, LIBERO's 10 no-op steps on top of the step limit,
-success with its Wilson 95% interval; demos from seeded training init states only.
+that a single training's result carries beyond its Wilson interval. With `--paired` the runs are
+(reference, variant) pairs, one pair per seed: each variant is tested against the reference of
+its own seed (the same batches), and the mean difference is taken over the pairs. Protocol
+(docs/method.md): greedy, the 50 fixed init states of every task, LIBERO's 10 no-op steps on top
+of the step limit, success with its Wilson 95% interval; demos from seeded training init states
+only.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ def gather(args) -> dict:
         "preset": runs[0].preset,
         "tasks": runs[0].run.task_ids,
         "labels": args.labels,
+        "paired": args.paired,
         "executor_seeds": [r.executor_cfg.seed for r in runs],
         "executor_sft_seconds": [s.get("train_seconds", s["seconds"]) for s in sft],
         "results": results,
@@ -66,11 +70,14 @@ def page(data: dict) -> list[str]:
         cells = " | ".join(rate_with_interval(*counts(r)) for r in runs)
         lines.append(f"| {GIVERS[giver]} | {cells} |")
     lines.append("")
-    for giver, (first, *others) in data["results"].items():
-        for label, r in zip(labels[1:], others):
-            lines.append(f"- {giver}, {label} against {labels[0]}: " + paired(r, first))
-    if len(labels) > 2:
-        lines += [spread_line(giver, runs) for giver, runs in data["results"].items()]
+    if data.get("paired"):
+        lines += pair_lines(data)
+    else:
+        for giver, (first, *others) in data["results"].items():
+            for label, r in zip(labels[1:], others):
+                lines.append(f"- {giver}, {label} against {labels[0]}: " + paired(r, first))
+        if len(labels) > 2:
+            lines += [spread_line(giver, runs) for giver, runs in data["results"].items()]
     columns = [
         (f"{g}, {label}", r)
         for g, runs in data["results"].items()
@@ -78,6 +85,27 @@ def page(data: dict) -> list[str]:
     ]
     lines += ["", *task_table(data["suite"], data["tasks"], columns)]
     return lines + [""]
+
+
+def pair_lines(data: dict) -> list[str]:
+    """Each (reference, variant) pair's exact McNemar test, then the mean success of either side
+    and the mean of the pairs' differences."""
+    labels, lines = data["labels"], []
+    for giver, runs in data["results"].items():
+        rates = [k / n for k, n in map(counts, runs)]
+        diffs = []
+        for a in range(0, len(runs), 2):
+            b = a + 1
+            diffs.append(rates[b] - rates[a])
+            lines.append(f"- {giver}, {labels[b]} against {labels[a]}: " + paired(runs[b], runs[a]))
+        lines.append(
+            f"- {giver}, over the {len(diffs)} pairs: references {100 * np.mean(rates[::2]):.1f}%, "
+            f"variants {100 * np.mean(rates[1::2]):.1f}%, mean difference "
+            f"{100 * np.mean(diffs):+.1f} points ("
+            + ", ".join(f"{100 * d:+.1f}" for d in diffs)
+            + ")"
+        )
+    return lines
 
 
 def spread_line(giver: str, runs: list[dict]) -> str:
@@ -108,6 +136,11 @@ def main() -> int:
     p.add_argument(
         "--labels", nargs="+", required=True, metavar="LABEL", help="what each run is, in order"
     )
+    p.add_argument(
+        "--paired", action="store_true",
+        help="the runs are (reference, variant) pairs, one per seed: each variant against its "
+        "own seed's reference",
+    )  # fmt: skip
     p.add_argument("--givers", nargs="+", choices=list(GIVERS), default=["planner", "oracle"])
     p.add_argument("--trials", type=int, default=50, help="fixed init states per task")
     p.add_argument("--name", default="compare_runs", help="results name: NAME.{md,json}")
@@ -119,13 +152,17 @@ def main() -> int:
             f"--runs: two or more, and as many --labels ({len(args.runs)} runs, "
             f"{len(args.labels)} labels)"
         )
+    if args.paired and len(args.runs) % 2:
+        p.error(f"--paired: (reference, variant) pairs, got {len(args.runs)} runs")
     data = gather(args)
     results = Path(args.results)
     results.mkdir(parents=True, exist_ok=True)
     (results / f"{args.name}.json").write_text(json.dumps(data, indent=1))
     intro = (
         f"{data['suite']}, tasks {data['tasks']}: {len(args.runs)} runs of the same preset that "
-        f"differ in one thing ({'; '.join(data['labels'])}), the subgoal-aligned executor of each "
+        f"differ in one thing ({'; '.join(data['labels'])}"
+        + ("; (reference, variant) pairs of one seed each" if args.paired else "")
+        + "), the subgoal-aligned executor of each "
         f"evaluated on the same episodes. Greedy, {args.trials} fixed init states per task, "
         "LIBERO's 10 no-op steps on top of the step limit, success with its Wilson 95% interval; "
         "demos from seeded training init states only (docs/method.md)."
@@ -134,7 +171,7 @@ def main() -> int:
     runs = " ".join(f"RUN{k + 1}" for k in range(len(args.runs)))
     command = (
         f"python experiments/compare_runs.py --runs {runs} --labels {labels} "
-        f"--givers {' '.join(args.givers)}"
+        f"--givers {' '.join(args.givers)}" + (" --paired" if args.paired else "")
     )
     sft = ", ".join(
         f"{label}: {s / 60:.0f} min" for label, s in zip(args.labels, data["executor_sft_seconds"])

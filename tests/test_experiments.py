@@ -173,6 +173,17 @@ def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path
     assert '--labels "first" "second" "third"' in page and "executor SFT seeds 0, 0, 0" in page
     with pytest.raises(AssertionError, match="as many --labels"):
         run_script("compare_runs.py", "--runs", *three, "--labels", "a", "b")
+    # (reference, variant) pairs, one per seed: each variant against its own reference
+    run_script(
+        "compare_runs.py", "--runs", *three, three[0], "--labels", "a0", "b0", "a1", "b1",
+        "--paired", "--trials", "1", "--results", str(res), "--name", "pairs",
+    )  # fmt: skip
+    page = (res / "pairs.md").read_text()
+    assert "oracle, b0 against a0: 0 episodes gained" in page and "oracle, b1 against a1" in page
+    assert "oracle, over the 2 pairs: references" in page and "(+0.0, +0.0)" in page
+    assert "b0 against a1" not in page and " --paired --name pairs" in page
+    with pytest.raises(AssertionError, match="pairs, got 3 runs"):
+        run_script("compare_runs.py", "--runs", *three, "--labels", "a", "b", "c", "--paired")
     with pytest.raises(AssertionError, match="has not evaluated the planner on 2 init states"):
         run_script("compare_runs.py", "--runs", *three[:2], "--labels", "a", "b", "--trials", "2")
 
