@@ -3,14 +3,14 @@
 
 Each action dimension is normalized with the dataset's 1st/99th percentiles to [-1, 1]
 (`2 (x - q01) / (q99 - q01 + 1e-8) - 1`, clipped; a dimension with q01 == q99 maps to 0), except
-masked-out dimensions (the gripper), which pass through and are only clipped. That is OpenVLA-OFT's
-`bounds_q99` normalization; its `bounds` (`normalization="bounds"`) uses the dataset's min and max
-in their place, so that no action of the data is clipped (OpenVLA-OFT, prismatic/vla/constants.py:
-NormalizationType). The normalized value
-is binned with np.digitize over `linspace(-1, 1, 256)` and the token is `vocab_end - bin`, so the
-256 action tokens are `[vocab_end - 256, vocab_end)`. With the default `vocab_end=256` tokens are
-0..255 and index a 256-way action head directly. Decoding maps a token to the centre of its bin
-(255 centres) and un-normalizes: it inverts encoding up to one bin width.
+masked-out dimensions (the gripper), which pass through and are only clipped: OpenVLA-OFT's
+`bounds_q99` normalization. Its `bounds` (`normalization="bounds"`) takes the dataset's min and
+max in their place, so no action of the data is clipped (`NormalizationType` in OpenVLA-OFT's
+prismatic/vla/constants.py). The normalized value is binned with np.digitize over
+`linspace(-1, 1, 256)` and the token is `vocab_end - bin`, so the 256 action tokens are
+`[vocab_end - 256, vocab_end)`. With the default `vocab_end=256` tokens are 0..255 and index a
+256-way action head directly. Decoding maps a token to the centre of its bin (255 centres) and
+un-normalizes: it inverts encoding up to one bin width.
 """
 
 from __future__ import annotations
