@@ -492,6 +492,7 @@ def average_gradients(model: torch.nn.Module, world: int) -> None:
         g.copy_(avg.view_as(g))
 
 
+@torch.no_grad()
 def update_ema(ema: dict[str, torch.Tensor], model: torch.nn.Module, decay: float, step: int):
     """ema <- d ema + (1 - d) weights, with d = min(decay, (1 + step) / (10 + step)) so that the
     average forgets the random initialisation quickly; buffers are copied."""
