@@ -57,6 +57,7 @@ def evaluate(args) -> dict:
     return {
         "suite": run.suite,
         "preset": run.preset,
+        "seed": run.executor_cfg.seed,
         "tasks": run.run.task_ids,
         "chunk": chunk,
         "replan_every": run.rl.replan_every,
@@ -126,7 +127,8 @@ def main() -> int:
         f"{' '.join(map(str, args.actions))} --givers {' '.join(args.givers)}"
     )
     wall = f"evaluation wall-clock {timing or 'not recorded'}"
-    write_page(results, args, intro, command, data["preset"], wall, page(data))
+    seed = f"executor SFT seed {data['seed']}"
+    write_page(results, args, intro, command, data["preset"], seed, wall, page(data))
     return 0
 
 

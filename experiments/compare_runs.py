@@ -89,7 +89,7 @@ def page(data: dict) -> list[str]:
 
 def pair_lines(data: dict) -> list[str]:
     """Each (reference, variant) pair's exact McNemar test, then the mean success of either side
-    and the mean of the pairs' differences."""
+    and the mean of the pairs' differences; with two pairs or more, each side's spread."""
     labels, lines = data["labels"], []
     for giver, runs in data["results"].items():
         rates = [k / n for k, n in map(counts, runs)]
@@ -105,6 +105,9 @@ def pair_lines(data: dict) -> list[str]:
             + ", ".join(f"{100 * d:+.1f}" for d in diffs)
             + ")"
         )
+        if len(diffs) > 1:  # the spread of each side over the seeds
+            lines.append(spread_line(f"{giver}, references", runs[::2]))
+            lines.append(spread_line(f"{giver}, variants", runs[1::2]))
     return lines
 
 
@@ -178,7 +181,7 @@ def main() -> int:
     )
     seeds = f"executor SFT seeds {', '.join(map(str, data['executor_seeds']))}"
     wall = f"executor SFT {sft}"
-    write_page(results, args, intro, command, data["preset"], wall, page(data), seeds)
+    write_page(results, args, intro, command, data["preset"], seeds, wall, page(data))
     return 0
 
 

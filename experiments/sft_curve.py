@@ -84,6 +84,7 @@ def evaluate_snapshots(args) -> dict:
     return {
         "suite": run.suite,
         "preset": run.preset,
+        "seed": run.executor_cfg.seed,
         "tasks": run.run.task_ids,
         "steps": args.steps,
         "preset_steps": run.executor_cfg.steps,
@@ -188,7 +189,7 @@ def run_arguments(doc: str, name: str, outputs: str) -> argparse.ArgumentParser:
 
 
 def write_page(
-    results: Path, args, intro: str, command: str, preset: str, wall: str, body, seed="seed 0"
+    results: Path, args, intro: str, command: str, preset: str, seed: str, wall: str, body
 ):
     """results/NAME.md: the title, what was measured, the command that made it (with --name
     and --notes), the preset, seed, machine and wall-clock, the body, then the notes file; the
@@ -259,7 +260,10 @@ def main() -> int:
         f"--keep-every {data['keep_every']} --givers {' '.join(args.givers)}"
     )
     body = [f"![curve]({args.name}.png)", "", *page(data)]
-    write_page(results, args, intro, command, data["preset"], f"SFT wall-clock {minutes}", body)
+    seed = f"executor SFT seed {data['seed']}"
+    write_page(
+        results, args, intro, command, data["preset"], seed, f"SFT wall-clock {minutes}", body
+    )
     return 0
 
 

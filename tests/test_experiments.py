@@ -134,6 +134,7 @@ def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path
     assert curve["preset_steps"] == 3 and curve["train_seconds"] > 0
     page = (res / "curve.md").read_text()
     assert "| 2 (of 4) |" in page and "| 3 (the preset's run) |" in page
+    assert "executor SFT seed 0;" in page  # the run's own seed, not a default
     assert "planner, step 4 against step 2" in page and "exact McNemar p" in page
     assert (tmp_path / "runs" / "spatial" / "executor_4" / "snapshots" / "step_000002").is_dir()
     assert (res / "curve.png").stat().st_size > 0
@@ -151,6 +152,7 @@ def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path
     assert chunk["runs"]["oracle"]["8"] == spatial["results"]["oracle"]
     page = (res / "chunk.md").read_text()
     assert "| 8 (the whole chunk) |" in page and "oracle, 3 actions per call against" in page
+    assert "executor SFT seed 0;" in page
     with pytest.raises(AssertionError, match="1..8"):
         run_script(
             "chunk_execution.py", "--run", str(tmp_path / "runs" / "spatial"), "--actions", "9"
@@ -181,6 +183,7 @@ def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path
     page = (res / "pairs.md").read_text()
     assert "oracle, b0 against a0: 0 episodes gained" in page and "oracle, b1 against a1" in page
     assert "oracle, over the 2 pairs: references" in page and "(+0.0, +0.0)" in page
+    assert "oracle, variants, over the 2 runs: mean" in page  # each side's spread
     assert "b0 against a1" not in page and " --paired --name pairs" in page
     with pytest.raises(AssertionError, match="pairs, got 3 runs"):
         run_script("compare_runs.py", "--runs", *three, "--labels", "a", "b", "c", "--paired")

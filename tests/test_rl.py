@@ -517,7 +517,7 @@ def test_two_gloo_ranks_match_one_process(runs, tmp_path):
 
 
 @pytest.mark.slow
-def test_torchrun_two_ranks_runs_the_cli(runs, tmp_path):
+def test_torchrun_two_ranks_runs_the_cli(runs, tmp_path, micro_preset):
     import subprocess
     import sys
 
@@ -540,3 +540,9 @@ def test_torchrun_two_ranks_runs_the_cli(runs, tmp_path):
     rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in rows] == [0, 1]
     assert rows[0]["rollout/groups_kept"] == 2  # one group per rank, both counted
+    # SFT too; the closing line is rank 0's alone
+    train = [*cmd[:8], "train", "executor", "--config", str(micro_preset), "--steps", "2",
+             "--data", str(runs / "data"), "--out", str(tmp_path / "sft")]  # fmt: skip
+    res = subprocess.run(train, capture_output=True, text=True, env=env, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.stdout.count("executor: 2 steps") == 1

@@ -95,7 +95,9 @@ def test_the_normalization_is_saved_and_checked(tmp_path, rng):
     del entry["tokenizer"]["normalization"]  # a file of OpenVLA's or an older hiroc's
     assert ActionTokenizer.from_dict(entry).normalization == "bounds_q99"
     entry["tokenizer"]["normalization"] = "normal"
-    with pytest.raises(ValueError, match="normalization must be one of bounds_q99, bounds"):
+    with pytest.raises(
+        ValueError, match=r"s\.json\.tokenizer\.normalization must be one of bounds_q99, bounds"
+    ):
         ActionTokenizer.from_dict(entry, "s.json")
     with pytest.raises(ValueError, match="normalization must be one of"):
         ActionTokenizer(tok.stats, normalization="q99")

@@ -320,10 +320,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 model_path=args.model_path,
                 keep_every=args.keep_every,
             )
-    print(
-        f"{args.model}: {len(losses)} steps, loss {losses[0]:.3f} -> {losses[-1]:.3f}; "
-        f"checkpoint in {Path(args.out) / 'checkpoint'}"
-    )
+    if rank == 0:  # each rank has its own batches' losses; rank 0 writes the checkpoint
+        print(
+            f"{args.model}: {len(losses)} steps, loss {losses[0]:.3f} -> {losses[-1]:.3f}; "
+            f"checkpoint in {Path(args.out) / 'checkpoint'}"
+        )
     return 0
 
 

@@ -31,6 +31,12 @@ NORMALIZATIONS = {"bounds_q99": ("q01", "q99"), "bounds": ("min", "max")}
 _STAT_KEYS = ("q01", "q99", "mean", "std", "min", "max")
 
 
+def check_normalization(value: str, name: str = "normalization") -> None:
+    """Raises a ValueError naming `name` unless `value` is a key of NORMALIZATIONS."""
+    if value not in NORMALIZATIONS:
+        raise ValueError(f"{name} must be one of {', '.join(NORMALIZATIONS)}, got {value!r}")
+
+
 def default_mask(dim: int) -> np.ndarray:
     """OpenVLA's mask: normalize every dimension but the last (the gripper)."""
     mask = np.ones(dim, dtype=bool)
@@ -117,10 +123,7 @@ class ActionTokenizer:
             raise TypeError("stats must be an ActionStats")
         if int(vocab_end) < NUM_BINS:
             raise ValueError(f"vocab_end must be >= {NUM_BINS}, got {vocab_end}")
-        if normalization not in NORMALIZATIONS:
-            raise ValueError(
-                f"normalization must be one of {', '.join(NORMALIZATIONS)}, got {normalization!r}"
-            )
+        check_normalization(normalization)
         self.stats = stats
         self.normalization = normalization
         core_stats = _core.ActionStats()
@@ -247,11 +250,7 @@ class ActionTokenizer:
         tokenizer = entry.get("tokenizer", {})
         # files without the field (OpenVLA's, older hiroc's) are bounds_q99
         normalization = tokenizer.get("normalization", "bounds_q99")
-        if normalization not in NORMALIZATIONS:
-            raise ValueError(
-                f"{where}.tokenizer.normalization must be one of {', '.join(NORMALIZATIONS)}, "
-                f"got {normalization!r}"
-            )
+        check_normalization(normalization, f"{where}.tokenizer.normalization")
         return cls(stats, int(tokenizer.get("vocab_end", NUM_BINS)), normalization)
 
     def __repr__(self) -> str:

@@ -31,7 +31,7 @@ from hiroc.models.executor import (
 )
 from hiroc.models.hf_executor import HfExecutorConfig
 from hiroc.models.text import TextTokenizer
-from hiroc.tokenizer import NORMALIZATIONS, ActionTokenizer
+from hiroc.tokenizer import ActionTokenizer, check_normalization
 from hiroc.train.loop import CHECKPOINT_EVERY, SftConfig, fit, rank_and_world, read_trainer_json
 from hiroc.train.trained import executor_fields, load_executor
 
@@ -54,11 +54,7 @@ class ExecutorSftConfig(SftConfig):
             raise ValueError(
                 f"executor backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}"
             )
-        if self.action_normalization not in NORMALIZATIONS:
-            raise ValueError(
-                f"executor action_normalization must be one of {', '.join(NORMALIZATIONS)}, "
-                f"got {self.action_normalization!r}"
-            )
+        check_normalization(self.action_normalization, "executor action_normalization")
 
 
 class BatchMaker:
