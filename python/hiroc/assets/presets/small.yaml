@@ -1,5 +1,5 @@
 # small: the CPU experiments. On a 2-core CPU, all 10 tasks of a suite with 50 demos per task:
-# planner SFT about 15 minutes, executor SFT under an hour.
+# planner SFT and its refinement a few minutes each, executor SFT 12-16 minutes (Goal, Long).
 planner:
   model: {d_model: 64, n_layers: 2, n_heads: 4}
   steps: 1500
@@ -7,8 +7,8 @@ planner:
   lr: 1.0e-3
 executor:
   model: {d_model: 128, n_layers: 3, n_heads: 4, channels: 64, keypoints: 32, patch_grid: 4}
-  # the hour's budget on 2 cores; 6000 steps (about 100 min) lifted Spatial's system from 58.0%
-  # to 64.0% (docs/results/sft_curve_spatial_small.md)
+  # twice as many (33-35 min on 2 cores, inside the hour) lifted Spatial's system at its one
+  # seed and Goal's at one seed of two (docs/results/sft_curve_*_small.md): not yet a ranking
   steps: 3000
   batch_size: 64
   lr: 1.0e-3
