@@ -125,6 +125,16 @@ def test_soft_targets_spread_over_neighbouring_bins():
     assert q[1, 101] == q[1, 99] and 0 < q[1, 101] < q[1, 100] and q[1, 104] == 0
 
 
+@pytest.mark.parametrize("sigma", [0.5, 1.0, 2.5])
+def test_soft_targets_match_the_formula(sigma, rng):
+    # the table's rows against the Gaussian written out per target, cut at 3 sigma, on (B, 56)
+    target = torch.as_tensor(rng.integers(0, 256, (4, 56)))
+    d = np.arange(256)[None, None] - target.numpy()[..., None]
+    q = np.exp(-0.5 * (d / sigma) ** 2) * (np.abs(d) <= 3 * sigma)
+    want = q / q.sum(-1, keepdims=True)
+    assert np.allclose(soft_targets(target, sigma).numpy(), want, atol=1e-7)
+
+
 def test_spatial_softmax_finds_the_peak():
     maps = torch.full((1, 2, 9, 9), -1e4)
     maps[0, 0, 0, 8] = 0  # top right: x = 1, y = -1

@@ -462,6 +462,14 @@ def test_a_second_writer_of_a_run_folder_is_refused(demos, tmp_path, capsys):
         pass
 
 
+def test_the_optimizer_is_pytorchs_fused_adamw():
+    from hiroc.train.loop import adamw
+
+    opt = adamw(torch.nn.Linear(3, 2), 1e-3, 0.01)
+    assert isinstance(opt, torch.optim.AdamW) and opt.defaults["fused"]
+    assert opt.defaults["lr"] == 1e-3 and opt.defaults["weight_decay"] == 0.01
+
+
 def test_cli_checkpoint_default_is_the_library_default():
     args = build_parser().parse_args(["train", "executor", "--data", "d", "--out", "o"])
     assert args.checkpoint_every == CHECKPOINT_EVERY

@@ -27,6 +27,7 @@ robomimic, RT-1):
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -380,9 +381,16 @@ def augment_images(x: torch.Tensor, shift: torch.Tensor, gain: torch.Tensor, bia
 
 def soft_targets(target: torch.Tensor, sigma: float) -> torch.Tensor:
     """(..., 256) target distributions: a Gaussian of `sigma` bins around each target bin,
-    cut at the ends of the range and normalised."""
-    bins = torch.arange(NUM_BINS, device=target.device, dtype=torch.float32)
-    d = bins - target[..., None].float()
+    cut at the ends of the range and normalised (rows of `_soft_target_table`)."""
+    return _soft_target_table(float(sigma), target.device)[target]
+
+
+@functools.lru_cache(maxsize=8)
+def _soft_target_table(sigma: float, device: torch.device) -> torch.Tensor:
+    """(256, 256): row i is the target distribution around bin i. Made once: a batch's own
+    Gaussians took about 6% of the small executor's SFT step."""
+    bins = torch.arange(NUM_BINS, device=device, dtype=torch.float32)
+    d = bins - bins[:, None]
     q = torch.exp(-0.5 * (d / sigma) ** 2) * (d.abs() <= 3 * sigma)
     return q / q.sum(-1, keepdim=True)
 

@@ -39,7 +39,7 @@ from hiroc.rl.loss import ppo_clip_loss
 from hiroc.rl.rollout import Rollout, RolloutWorker
 from hiroc.sim.init_states import training_seed
 from hiroc.tasks import normalize_suite
-from hiroc.train.loop import owns_folder, rank_and_world, resume_state, save_checkpoint
+from hiroc.train.loop import adamw, owns_folder, rank_and_world, resume_state, save_checkpoint
 from hiroc.train.trained import executor_fields
 from hiroc.utils.metrics import MetricsLogger
 
@@ -256,7 +256,7 @@ def train_rl(
             f"executor; this one was trained on {executor.conditioning} text"
         )
     model = executor.model.to(device)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = adamw(model, cfg.lr, cfg.weight_decay)
     history: list[dict] = []
     start = 0
     task_ids = [int(t) for t in task_ids]
