@@ -40,8 +40,8 @@ POLICIES = (  # (name, the executor's conditioning, who gives it the subgoal)
 
 
 def suite_run(suite: str, args) -> dict:
-    """Trains what the suite needs (resuming) and evaluates the three policies."""
-    from hiroc.pipeline import Run
+    """Trains what the asked policies need (resuming) and evaluates them."""
+    from hiroc.pipeline import SFT_STAGES, Run
     from hiroc.rl.rollout import ORACLE
     from hiroc.train.loop import read_trainer_json
     from hiroc.train.trained import load_planner
@@ -54,12 +54,17 @@ def suite_run(suite: str, args) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         os.symlink(Path(args.data).resolve(), out / "data")
     log = lambda msg: print(f"[{suite}] {msg}", flush=True)  # noqa: E731
-    run.execute(log=log, until="planner_dagger")
+    asked = [(name, who) for name, _, who in POLICIES if name in args.policies]
+    # the flat executor alone needs only the demos, not the subgoal executor and the planner
+    subgoal = any(who is not None for _, who in asked)
+    run.execute(log=log, until="planner_dagger" if subgoal else "demos")
     stages = run.state["stages"]
-    # an SFT's training time summed over its invocations (train_seconds) where the run has it
-    sft = {k: stages[k].get("train_seconds", stages[k]["seconds"]) for k in ("executor", "planner")}
-    seconds = {"subgoal executor SFT": sft["executor"], "planner SFT": sft["planner"]}
-    refined = run.planner_folder != out / "planner"
+    seconds = {}
+    refined = subgoal and run.planner_folder != out / "planner"
+    if subgoal:
+        # an SFT's training time summed over its invocations (train_seconds) where the run has it
+        sft = {k: stages[k].get("train_seconds", stages[k]["seconds"]) for k in SFT_STAGES}
+        seconds = {"subgoal executor SFT": sft["executor"], "planner SFT": sft["planner"]}
     if refined:
         seconds["planner DAgger"] = stages["planner_dagger"]["seconds"]
     if "flat" in args.policies:
@@ -74,11 +79,11 @@ def suite_run(suite: str, args) -> dict:
             "train_seconds", json.loads(flat_state.read_text())["seconds"]
         )
     cfg = dataclasses.replace(run.rl, num_envs=args.num_envs or run.rl.num_envs, group_size=1)
-    givers = {
-        "planner": run.loop_planner(),
-        "sft planner": load_planner(out / "planner"),
-        "oracle": ORACLE,
-        None: None,
+    givers = {  # made only where asked: loading a planner costs seconds
+        "planner": run.loop_planner,
+        "sft planner": lambda: load_planner(out / "planner"),
+        "oracle": lambda: ORACLE,
+        None: lambda: None,
     }
     results = {}
     for name, conditioning, who in POLICIES:
@@ -88,7 +93,7 @@ def suite_run(suite: str, args) -> dict:
             out / "eval" / f"imitation_{name}.json",
             suite,
             run.executor_folder(conditioning),
-            givers[who],
+            givers[who](),
             cfg,
             run.run.task_ids,
             args.trials,
@@ -254,6 +259,7 @@ def main() -> int:
         now = suite_run(suite, args)
         now["results"] = {**previous["results"], **now["results"]}
         now["seconds"] = {**previous["seconds"], **now["seconds"]}
+        now["dagger"] = now["dagger"] or previous.get("dagger", [])  # a flat-only call has none
         suites[suite] = now
         results = Path(args.results)
         results.mkdir(parents=True, exist_ok=True)

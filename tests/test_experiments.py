@@ -101,14 +101,14 @@ def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path
     out = run_script(
         "imitation.py", "--suites", "spatial", "--preset", str(micro_preset), "--trials", "1",
         "--runs", str(tmp_path / "runs"), "--results", str(res), "--name", "imit",
-        "--notes", str(notes), "--tasks", "0", "1", "--set", "executor.seed=0",
+        "--notes", str(notes), "--tasks", "0", "1", "--set", "executor.seed=1",
     )  # fmt: skip
     page = (res / "imit.md").read_text()
     assert "What the table shows." in page
-    assert "--tasks 0 1 --set executor.seed=0 --name imit --notes" in page
+    assert "--tasks 0 1 --set executor.seed=1 --name imit --notes" in page
     # the override reaches the run (recorded there, so the scripts below open it with it)
     run_json = json.loads((tmp_path / "runs" / "spatial" / "run.json").read_text())
-    assert run_json["overrides"] == ["executor.seed=0"]
+    assert run_json["overrides"] == ["executor.seed=1"]
     assert "--policies" not in page  # all of them: the default
     for policy in ("hiroc", "SFT planner", "oracle", "flat"):
         assert policy in page, policy
@@ -119,6 +119,22 @@ def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path
     assert [r["round"] for r in spatial["dagger"]] == [0]
     assert "closed-loop accuracy" in page
     assert "hiroc against sft-planner" in page and "exact McNemar p" in page
+    # the flat executor alone, on another run of the same demos: only the demos and its SFT
+    # run, and its evaluation joins the page beside the others
+    flat_runs = tmp_path / "flat_runs"
+    run_script(
+        "imitation.py", "--suites", "spatial", "--preset", str(micro_preset), "--trials", "1",
+        "--runs", str(flat_runs), "--data", str(tmp_path / "runs" / "spatial" / "data"),
+        "--results", str(res), "--name", "imit", "--tasks", "0", "1", "--policies", "flat",
+    )  # fmt: skip
+    assert sorted(p.name for p in (flat_runs / "spatial").iterdir() if p.is_dir()) == [
+        "data", "eval", "executor_flat"
+    ]  # fmt: skip
+    again = json.loads((res / "imit.json").read_text())["spatial"]
+    assert set(again["results"]) == {"hiroc", "sft-planner", "oracle", "flat"}
+    assert again["results"]["hiroc"] == spatial["results"]["hiroc"]
+    assert again["dagger"] == spatial["dagger"]
+    assert "flat executor SFT" in again["seconds"] and "planner SFT" in again["seconds"]
     # the curve of success against SFT steps, on the same run: 4 steps (the preset's 3), kept
     # every 2, each snapshot evaluated with the planner and the oracle; the preset's run beside
     run_script(
@@ -134,7 +150,7 @@ def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path
     assert curve["preset_steps"] == 3 and curve["train_seconds"] > 0
     page = (res / "curve.md").read_text()
     assert "| 2 (of 4) |" in page and "| 3 (the preset's run) |" in page
-    assert "executor SFT seed 0;" in page  # the run's own seed, not a default
+    assert "executor SFT seed 1;" in page  # the run's own seed, not the default 0
     assert "planner, step 4 against step 2" in page and "exact McNemar p" in page
     assert (tmp_path / "runs" / "spatial" / "executor_4" / "snapshots" / "step_000002").is_dir()
     assert (res / "curve.png").stat().st_size > 0
@@ -152,7 +168,7 @@ def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path
     assert chunk["runs"]["oracle"]["8"] == spatial["results"]["oracle"]
     page = (res / "chunk.md").read_text()
     assert "| 8 (the whole chunk) |" in page and "oracle, 3 actions per call against" in page
-    assert "executor SFT seed 0;" in page
+    assert "executor SFT seed 1;" in page
     with pytest.raises(AssertionError, match="1..8"):
         run_script(
             "chunk_execution.py", "--run", str(tmp_path / "runs" / "spatial"), "--actions", "9"
@@ -166,13 +182,13 @@ def test_imitation_and_the_scripts_that_read_its_runs_report_on_one_run(tmp_path
     )  # fmt: skip
     cmp = json.loads((res / "cmp.json").read_text())
     assert cmp["results"]["oracle"] == [spatial["results"]["oracle"]] * 3
-    assert cmp["executor_seeds"] == [0, 0, 0]
+    assert cmp["executor_seeds"] == [1, 1, 1]
     page = (res / "cmp.md").read_text()
     assert "oracle, second against first: 0 episodes gained, 0 lost" in page
     assert "oracle, third against first: 0 episodes gained, 0 lost" in page
     assert "oracle, over the 3 runs: mean" in page and "standard deviation 0.0 points" in page
     assert "| spatial task | planner, first |" in page and "| planner, third |" in page
-    assert '--labels "first" "second" "third"' in page and "executor SFT seeds 0, 0, 0" in page
+    assert '--labels "first" "second" "third"' in page and "executor SFT seeds 1, 1, 1" in page
     with pytest.raises(AssertionError, match="as many --labels"):
         run_script("compare_runs.py", "--runs", *three, "--labels", "a", "b")
     # (reference, variant) pairs, one per seed: each variant against its own reference
