@@ -14,6 +14,7 @@ The demos are made once in a temporary folder (one Object task, 64 px) unless --
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -32,28 +33,36 @@ from hiroc.models.text import TextTokenizer
 from hiroc.tasks import list_tasks
 from hiroc.tokenizer import ActionTokenizer
 from hiroc.train.executor_sft import BatchMaker
-from hiroc.train.loop import update_ema
+from hiroc.train.loop import adamw, update_ema
 from hiroc.utils.machine import describe
 
 REFERENCE = "previous executor, small size"
 PROMPT = planner_prompt(list_tasks("object")[0].language, "approach the alphabet soup")
 
 
-def rate(step, batch_size: int, steps: int) -> float:
-    """Samples/s of `step()` (two warm-up calls first)."""
-    for _ in range(2):
-        step(0)
-    t0 = time.perf_counter()
-    for k in range(steps):
-        step(k + 1)
-    return steps * batch_size / (time.perf_counter() - t0)
+def interleaved(steps_of: dict, steps: int, rounds: int) -> dict[str, float]:
+    """Median samples/s of each (step, batch size) over `rounds` rounds that time them in turn,
+    `steps` calls each, so that a slow spell of a shared machine falls on all of them alike
+    (two warm-up calls each first)."""
+    for step, _ in steps_of.values():
+        step(0), step(0)
+    got: dict[str, list[float]] = {name: [] for name in steps_of}
+    k = 1
+    for _ in range(rounds):
+        for name, (step, batch_size) in steps_of.items():
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                step(k)
+                k += 1
+            got[name].append(steps * batch_size / (time.perf_counter() - t0))
+    return {name: statistics.median(v) for name, v in got.items()}
 
 
 def executor_step(dataset, tok, action_tok, sft):
     """The current SFT step, as `train_executor` takes it."""
     torch.manual_seed(0)
     model = ExecutorModel(sft.model, tok.vocab_size).train()
-    opt = torch.optim.AdamW(model.parameters(), sft.lr)
+    opt = adamw(model, sft.lr, sft.weight_decay)
     ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
     make = BatchMaker(dataset, model, tok, action_tok, sft)
 
@@ -61,6 +70,7 @@ def executor_step(dataset, tok, action_tok, sft):
         loss = model.loss(make(np.random.default_rng(k)), label_sigma=sft.augment.label_sigma)
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), sft.grad_clip)
         opt.step()
         update_ema(ema, model, sft.ema or 0.999, k)
 
@@ -102,12 +112,16 @@ def planner_step(tok, sft, size: int):
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="32 px and 3 steps: a smoke run")
-    p.add_argument("--steps", type=int, default=15, help="timed steps per measurement")
+    p.add_argument("--quick", action="store_true", help="32 px, 3 steps, one round: a smoke run")
+    p.add_argument("--steps", type=int, default=15, help="timed steps per model and round")
+    p.add_argument(
+        "--rounds", type=int, default=3,
+        help="rounds that time every model in turn; each rate is the median over them",
+    )  # fmt: skip
     p.add_argument("--data", help="a `hiroc data generate` folder with object task 1")
     p.add_argument("--json", metavar="PATH", help="also write the record here (results.py)")
     args = p.parse_args()
-    size, steps = (32, 3) if args.quick else (64, args.steps)
+    size, steps, rounds = (32, 3, 1) if args.quick else (64, args.steps, args.rounds)
     tok = TextTokenizer.train()
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(args.data or tmp)
@@ -118,17 +132,19 @@ def main() -> int:
         action_tok = ActionTokenizer.load(path.parent / "action_stats.json")
         host = f"{describe(f'torch {torch.__version__}')}, {torch.get_num_threads()} threads"
         print(f"machine: {host}\n{len(dataset)} samples at {dataset.image_size} px\n")
-        rows = []
         small = load_preset("small", "executor")
-        ref = rate(
-            reference_step(dataset, tok, action_tok, small.batch_size), small.batch_size, steps
-        )
-        rows.append(["executor", REFERENCE, str(small.batch_size), f"{ref:.0f}", "-"])
-        ratios = []
+        executors = {REFERENCE: (reference_step(dataset, tok, action_tok, small.batch_size),
+                                 small.batch_size)}  # fmt: skip
         for preset in ("tiny", "small"):
             sft = load_preset(preset, "executor")
-            r = rate(executor_step(dataset, tok, action_tok, sft), sft.batch_size, steps)
-            rows.append(["executor", preset, str(sft.batch_size), f"{r:.0f}", f"{r / ref:.2f}x"])
+            executors[preset] = (executor_step(dataset, tok, action_tok, sft), sft.batch_size)
+        got = interleaved(executors, steps, rounds)
+        ref = got.pop(REFERENCE)
+        rows = [["executor", REFERENCE, str(small.batch_size), f"{ref:.0f}", "-"]]
+        ratios = []
+        for preset, r in got.items():
+            batch = str(executors[preset][1])
+            rows.append(["executor", preset, batch, f"{r:.0f}", f"{r / ref:.2f}x"])
             target = ">= 2x" if preset == "small" else None
             ratios.append(
                 results.ratio(
@@ -136,10 +152,12 @@ def main() -> int:
                     r / ref >= 2 if target else None,
                 )
             )  # fmt: skip
+        planners = {}
         for preset in ("tiny", "small"):
             sft = load_preset(preset, "planner")
-            r = rate(planner_step(tok, sft, size), sft.batch_size, steps)
-            rows.append(["planner", preset, str(sft.batch_size), f"{r:.0f}", "-"])
+            planners[preset] = (planner_step(tok, sft, size), sft.batch_size)
+        for preset, r in interleaved(planners, steps, rounds).items():
+            rows.append(["planner", preset, str(planners[preset][1]), f"{r:.0f}", "-"])
     columns = ["model", "preset", "batch", "train samples/s", "vs reference"]
     print(" | ".join(columns))
     for row in rows:
@@ -151,8 +169,9 @@ def main() -> int:
             title="SFT throughput (`benchmarks/sft.py`)",
             about="Training samples/s of the executor's whole SFT step (batch from the dataset, "
             "augmentation, forward, backward, AdamW, moving average) against the previous "
-            "executor design and data path at the `small` size, measured in the same run; the "
-            "planner's training samples/s beside.",
+            "executor design and data path at the `small` size, measured in the same run (each "
+            "rate the median of rounds that time the models in turn); the planner's training "
+            "samples/s beside.",
             machine=host,
             quick=args.quick,
             columns=columns,
