@@ -95,7 +95,7 @@ def reference_step(dataset, tok, action_tok, batch_size: int):
 def planner_step(tok, sft, size: int):
     torch.manual_seed(0)
     model = PlannerModel(sft.model, tok.vocab_size).train()
-    opt = torch.optim.AdamW(model.parameters(), sft.lr)
+    opt = adamw(model, sft.lr, sft.weight_decay)  # the planner's SFT takes `fit`'s optimizer
     rng = np.random.default_rng(0)
     b = sft.batch_size
     images = rng.integers(0, 255, (b, 2, size, size, 3), dtype=np.uint8)
@@ -105,6 +105,7 @@ def planner_step(tok, sft, size: int):
         loss = model.loss(batch)
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), sft.grad_clip)
         opt.step()
 
     return step

@@ -54,9 +54,8 @@ def suite_run(suite: str, args) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         os.symlink(Path(args.data).resolve(), out / "data")
     log = lambda msg: print(f"[{suite}] {msg}", flush=True)  # noqa: E731
-    asked = [(name, who) for name, _, who in POLICIES if name in args.policies]
     # the flat executor alone needs only the demos, not the subgoal executor and the planner
-    subgoal = any(who is not None for _, who in asked)
+    subgoal = any(who is not None for name, _, who in POLICIES if name in args.policies)
     run.execute(log=log, until="planner_dagger" if subgoal else "demos")
     stages = run.state["stages"]
     seconds = {}
