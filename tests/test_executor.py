@@ -16,6 +16,7 @@ from hiroc.models.executor import (
     proprio_features,
     soft_targets,
     spatial_softmax,
+    to_float_images,
 )
 from hiroc.models.text import TextTokenizer
 from hiroc.train import ExecutorSftConfig, train_executor
@@ -116,6 +117,40 @@ def test_augmentation_is_drawn_from_the_callers_generator():
     assert torch.allclose(moved[0, :, :-2, 1:], x[0, :, 2:, :-1], atol=1e-6)
     with pytest.raises(ValueError, match="shift"):
         Augment(shift=0.6)
+
+
+def test_shifts_are_replicate_padding_then_a_crop(rng):
+    # the reference written from the definition (DrQ): pad each frame by its edge pixels, then
+    # crop the window the shift names
+    x = torch.as_tensor(rng.random((6, 3, 16, 16)), dtype=torch.float32) * 2 - 1
+    shift = torch.as_tensor(rng.integers(-3, 4, (6, 2)))
+    padded = torch.nn.functional.pad(x, (3, 3, 3, 3), mode="replicate")
+    want = torch.stack(
+        [padded[i, :, 3 + dy : 3 + dy + 16, 3 + dx : 3 + dx + 16] for i, (dy, dx) in
+         enumerate(shift.tolist())]
+    )  # fmt: skip
+    got = augment_images(x, shift, torch.ones(6), torch.zeros(6))
+    torch.testing.assert_close(got, want)  # the contrast step adds and takes the mean
+    # frames from uint8 (B, H, W, 3) keep their channels-last layout through the augmentation
+    frames = to_float_images(torch.as_tensor(rng.integers(0, 256, (6, 16, 16, 3), np.uint8)))
+    out = augment_images(frames, shift, torch.full((6,), 1.1), torch.full((6,), 0.05))
+    assert out.is_contiguous(memory_format=torch.channels_last)
+
+
+def test_the_last_layer_computes_only_the_step_queries(rng, tok, monkeypatch):
+    # the logits equal those of the whole body run over every row, then cut to the queries
+    cfg = ExecutorConfig(d_model=32, n_layers=2, n_heads=2, channels=16, keypoints=4)
+    model = ExecutorModel(cfg, tok.vocab_size)
+    obs = {
+        "agentview": rng.integers(0, 256, (3, 16, 16, 3), np.uint8),
+        "eye_in_hand": rng.integers(0, 256, (3, 16, 16, 3), np.uint8),
+        "proprio": rng.standard_normal((3, 8)).astype(np.float32),
+    }
+    batch = model.encode_inputs(obs, ["lift the bowl", "open the drawer", "lift the bowl"], tok)
+    got = model(batch)
+    chunk = model.config.chunk
+    monkeypatch.setattr(model, "_queries_out", lambda x: model.body(x)[:, -chunk:])
+    torch.testing.assert_close(got, model(batch))
 
 
 def test_soft_targets_spread_over_neighbouring_bins():

@@ -354,9 +354,22 @@ class ExecutorModel(ActionChunkPolicy):
         p = self.proprio(proprio_features(batch["proprio"].float()))[:, None]
         t = self.text_token(z)[:, None]
         q = self.queries.expand(z.shape[0], -1, -1)
-        h = self.body(torch.cat([*cams, p, t, q], 1))[:, -self.config.chunk :]
+        h = self._queries_out(torch.cat([*cams, p, t, q], 1))
         logits = self.head(self.norm(h))  # (B, chunk, action_dim * 256)
         return logits.view(z.shape[0], self.config.num_action_tokens, NUM_BINS)
+
+    def _queries_out(self, x: torch.Tensor) -> torch.Tensor:
+        """The body's output at the step queries (the last `chunk` rows). The last layer
+        computes only those rows: nothing reads the others' outputs, so their attention queries
+        and feed-forward are skipped, with the same values (a tenth of the SFT step). The
+        layers are pre-norm (`norm_first`), as `__init__` builds them."""
+        *layers, last = self.body.layers
+        for layer in layers:
+            x = layer(x)
+        h = last.norm1(x)
+        k = self.config.chunk
+        y = x[:, -k:] + last.dropout1(last.self_attn(h[:, -k:], h, h, need_weights=False)[0])
+        return y + last._ff_block(last.norm2(y))
 
 
 def to_float_images(images: torch.Tensor) -> torch.Tensor:
@@ -369,11 +382,15 @@ def augment_images(x: torch.Tensor, shift: torch.Tensor, gain: torch.Tensor, bia
     padding, then a crop back to size), then contrast `gain` and brightness `bias` (B,) around
     each image's mean."""
     b, _, h, w = x.shape
-    pad = int(shift.abs().max()) if shift.numel() else 0
-    if pad > 0:
-        padded = F.pad(x, (pad, pad, pad, pad), mode="replicate")
-        dy, dx = (shift[:, 0] + pad).tolist(), (shift[:, 1] + pad).tolist()
-        x = torch.stack([padded[i, :, dy[i] : dy[i] + h, dx[i] : dx[i] + w] for i in range(b)])
+    if shift.numel() and bool(shift.any()):
+        # replicate padding and a crop read row clamp(r + dy) and column clamp(c + dx): one
+        # gather for the batch, on the (B, H, W, 3) view, so the frames keep the channels-last
+        # layout that `to_float_images` gives them (the convolutions run faster on it)
+        shift = shift.to(x.device)
+        rows = (torch.arange(h, device=x.device) + shift[:, :1]).clamp(0, h - 1)
+        cols = (torch.arange(w, device=x.device) + shift[:, 1:]).clamp(0, w - 1)
+        batch = torch.arange(b, device=x.device)[:, None, None]
+        x = x.permute(0, 2, 3, 1)[batch, rows[:, :, None], cols[:, None, :]].permute(0, 3, 1, 2)
     mean = x.mean((1, 2, 3), keepdim=True)
     g, c = gain.view(b, 1, 1, 1).to(x), bias.view(b, 1, 1, 1).to(x)
     return ((x - mean) * g + mean + c).clamp(-1, 1)
