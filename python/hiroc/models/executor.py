@@ -382,7 +382,7 @@ def augment_images(x: torch.Tensor, shift: torch.Tensor, gain: torch.Tensor, bia
     padding, then a crop back to size), then contrast `gain` and brightness `bias` (B,) around
     each image's mean."""
     b, _, h, w = x.shape
-    if shift.numel() and bool(shift.any()):
+    if bool(shift.any()):  # False for an empty batch too
         # replicate padding and a crop read row clamp(r + dy) and column clamp(c + dx): one
         # gather for the batch, on the (B, H, W, 3) view, so the frames keep the channels-last
         # layout that `to_float_images` gives them (the convolutions run faster on it)
