@@ -93,6 +93,63 @@ def test_demos_replay_in_the_simulator(dataset):
     assert info.success
 
 
+class _Executed:
+    """The world as record_demo sees it, keeping every command it executes."""
+
+    def __init__(self, world):
+        self.world, self.commands = world, []
+
+    def step(self, action):
+        self.commands.append(np.array(action))
+        return self.world.step(action)
+
+    def __getattr__(self, name):
+        return getattr(self.world, name)
+
+
+def test_dart_noise_disturbs_the_executed_commands_and_records_the_clean_ones():
+    """With demo noise the env runs the expert's command plus noise drawn from the demo's seed,
+    the file keeps the expert's own command, and the demo is the same for the same seed."""
+    from hiroc.data import record_demo
+    from hiroc.envs.pool import EnvPool
+    from hiroc.sim import ScriptedExpert, perturbed
+
+    pool = EnvPool("object", [1] * 2, camera_size=SIZE, autoreset="disabled")
+    noise, seed = (0.15, 0.05), 7
+
+    def demo(noise):  # on a fresh world (a used one keeps its last weld's poses in the state)
+        world = _Executed(TaskEnv("object", 1))
+        return record_demo(world, ScriptedExpert(world.world), pool, seed=seed, noise=noise), world
+
+    noisy, world = demo(noise)
+    assert noisy is not None and len(world.commands) == noisy.num_samples
+    rng = np.random.default_rng(seed)
+    for clean, ran in zip(noisy.actions, world.commands):
+        assert np.array_equal(ran, perturbed(clean, noise, rng))
+        assert ran[6] == clean[6] and np.abs(ran).max() <= 1
+    assert not np.allclose(np.array(world.commands)[:, :6], noisy.actions[:, :6])
+    again, _ = demo(noise)
+    assert np.array_equal(again.actions, noisy.actions)
+    assert np.array_equal(again.states, noisy.states)
+    still, world = demo((0.0, 0.0))  # the expert's own path, its commands run as recorded
+    assert np.array_equal(np.array(world.commands), still.actions)
+    n = min(still.num_samples, noisy.num_samples)
+    assert not np.array_equal(still.states[:n], noisy.states[:n])
+
+
+@pytest.mark.parametrize("bad", [(-0.1, 0.0), (float("nan"), 0.0), (0.1,), 0.1, (True, 0.0)])
+def test_demo_noise_must_be_two_finite_stds(bad):
+    from hiroc.config import RunConfig
+    from hiroc.sim import check_demo_noise
+
+    with pytest.raises(ValueError, match="two finite stds"):
+        check_demo_noise(bad)
+    with pytest.raises(ValueError, match="run: demo_noise"):
+        RunConfig(demo_noise=bad)
+    with pytest.raises(ValueError, match="two finite stds"):
+        generate("object", 1, "unused", task_ids=[1], noise=bad)
+
+
 def test_action_stats_are_written_beside_the_demos(dataset):
     out, _ = dataset
     stats = task_path(out, "object", 1).parent / "action_stats.json"
@@ -184,6 +241,8 @@ def test_generate_remakes_a_damaged_file_and_refuses_other_settings(tmp_path, ca
         generate("object", 1, out, task_ids=[1], camera_size=2 * SIZE)
     with pytest.raises(SettingsMismatch, match=r"demos_per_task: 1 there, 2 now"):
         generate("object", 2, out, task_ids=[1], camera_size=SIZE)
+    with pytest.raises(SettingsMismatch, match=r"demo_noise: \[0.0, 0.0\] there, \[0.1, 0.0\] now"):
+        generate("object", 1, out, task_ids=[1], camera_size=SIZE, noise=(0.1, 0))
     argv = ["data", "generate", "--suite", "object", "--task", "1", "--demos-per-task", "1",
             "--out", str(out), "--size", "64"]  # fmt: skip
     assert main(argv) == 2
@@ -239,11 +298,29 @@ def test_cli_generate_and_errors(tmp_path, capsys):
                 str(tmp_path),
                 "--size",
                 str(SIZE),
+                "--noise",
+                "0.1",
+                "0.05",
             ]
         )
         == 0
     )
     assert "1 demos" in capsys.readouterr().out
+    with h5py.File(task_path(tmp_path, "object", 1)) as f:
+        assert json.loads(f["data"].attrs["env_args"])["demo_noise"] == [0.1, 0.05]
+    argv = [
+        "data",
+        "generate",
+        "--suite",
+        "object",
+        "--out",
+        str(tmp_path / "b"),
+        "--noise",
+        "-1",
+        "0",
+    ]
+    assert main(argv) == 2
+    assert "two finite stds" in capsys.readouterr().err
     assert main(["data", "generate", "--suite", "nope", "--out", str(tmp_path)]) == 2
     assert "nope" in capsys.readouterr().err
     assert (

@@ -167,15 +167,17 @@ def _cmd_data_generate(args: argparse.Namespace) -> int:
     """Record scripted-expert demos of a suite's tasks in LIBERO's HDF5 layout, with the subgoal
     plan and a per-step subgoal index, plus the suite's action statistics. Only successful
     episodes are kept; tasks whose file is already complete are skipped, so a killed run
-    resumes, and a damaged file is made again. A file made with another --size or
-    --demos-per-task is refused (use another --out)."""
+    resumes, and a damaged file is made again. A file made with another --size,
+    --demos-per-task or --noise is refused (use another --out)."""
     from hiroc.data import generate
     from hiroc.tasks import normalize_suite
 
     suite = normalize_suite(args.suite)
     ids = [args.task] if args.task is not None else list(range(10))
     with _progress(args.demos_per_task * len(ids), "demo") as advance:
-        report = generate(suite, args.demos_per_task, args.out, ids, args.size, progress=advance)
+        report = generate(
+            suite, args.demos_per_task, args.out, ids, args.size, advance, tuple(args.noise)
+        )
     short = [i for i, t in report.tasks.items() if t["demos"] < args.demos_per_task]
     for task_id, t in report.tasks.items():
         state = (
@@ -642,6 +644,7 @@ def _command_group(sub, name: str, summary: str, description: str):
 def build_parser() -> argparse.ArgumentParser:
     import hiroc
     from hiroc.config import SECTIONS, RunConfig  # torch-free: the defaults come from here
+    from hiroc.sim.task_env import NO_NOISE
 
     parser = argparse.ArgumentParser(
         prog="hiroc",
@@ -724,6 +727,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=RunConfig.camera_size,
         help=f"camera image side (default {RunConfig.camera_size})",
+    )
+    q.add_argument(
+        "--noise",
+        type=float,
+        nargs=2,
+        default=list(NO_NOISE),
+        metavar=("POSITION", "ROTATION"),
+        help="DART: std of Gaussian noise on the translation and rotation commands the env "
+        "executes while the expert's clean ones are recorded, in action units (0.05 m, "
+        "0.5 rad; default 0 0: none)",
     )
     q.set_defaults(func=_cmd_data_generate)
     q = data.add_parser(

@@ -27,6 +27,7 @@ import yaml
 from hiroc import _core
 from hiroc.envs.perturb import parse_perturbations
 from hiroc.rl.config import RlConfig
+from hiroc.sim.task_env import NO_NOISE, check_demo_noise
 
 if TYPE_CHECKING:
     from hiroc.train.executor_sft import ExecutorSftConfig
@@ -114,6 +115,8 @@ class RunConfig:
 
     demos_per_task: int = 50
     camera_size: int = 128
+    # DART's noise on the commands the demos execute (position, rotation std; hiroc.data.demos)
+    demo_noise: list[float] = field(default_factory=lambda: list(NO_NOISE))
     task_ids: list[int] = field(default_factory=lambda: list(range(_core.TASKS_PER_SUITE)))
     planner_cv_folds: int = 5  # 0: skip the cross-validation
     # the planner's on-policy refinement after the executor's SFT (hiroc.train.planner_dagger):
@@ -125,6 +128,10 @@ class RunConfig:
     def __post_init__(self) -> None:
         if self.demos_per_task < 1 or self.camera_size < 16:
             raise ValueError("run: demos_per_task must be >= 1 and camera_size >= 16")
+        try:
+            self.demo_noise = list(check_demo_noise(self.demo_noise))
+        except ValueError as e:
+            raise ValueError(f"run: {e}") from e
         if self.planner_dagger_rounds < 0:
             raise ValueError(
                 f"run: planner_dagger_rounds must be >= 0, got {self.planner_dagger_rounds}"

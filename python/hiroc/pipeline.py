@@ -208,6 +208,7 @@ class Run:
             self.run.task_ids,
             self.run.camera_size,
             progress=advance,
+            noise=self.run.demo_noise,
         )
         if not self.demo_files():
             raise RuntimeError("the expert solved none of the tasks; no demos to train on")

@@ -25,7 +25,12 @@ writes, per task, `DIR/libero_<suite>/<bddl name>_demo.hdf5`:
 
 Every dataset carries HDF5's fletcher32 checksum, checked on each read; with the digest, a damaged
 file is a DatasetError naming it, never different data. `env_args` records the settings the file
-was made with (camera_size, demos_per_task): a rerun that asks for others is refused.
+was made with (camera_size, demos_per_task, demo_noise): a rerun that asks for others is refused.
+
+`demo_noise` (position std, rotation std; default none) is DART's disturbance (Laskey et al.,
+"DART: Noise Injection for Robust Imitation Learning", CoRL 2017): Gaussian noise is added to the
+translation and rotation commands the env executes while the expert's clean command is recorded,
+so the demos visit states off the expert's own path and label them with its correction.
 
 Only successful episodes are kept. The expert runs from fresh init states drawn from the task's
 init distribution (`hiroc.sim.training_seed(..., "demos")`, attempt 0, 1, ...), never from the 50
@@ -50,7 +55,7 @@ import numpy as np
 
 from hiroc import __version__
 from hiroc.envs.pool import EnvPool
-from hiroc.sim import ScriptedExpert, TaskEnv, training_seed
+from hiroc.sim import NO_NOISE, ScriptedExpert, TaskEnv, check_demo_noise, perturbed, training_seed
 from hiroc.tasks import get_task, normalize_suite
 from hiroc.tokenizer import ActionTokenizer
 from hiroc.utils.io import lock_folder, write_file_atomically
@@ -143,11 +148,16 @@ def record_demo(
     pool: EnvPool,
     init_state: int | None = None,
     seed: int | None = None,
+    noise: tuple[float, float] = NO_NOISE,
 ) -> Demo | None:
     """One expert episode from fixed init state `init_state` (or one sampled from `seed`),
-    rendered with `pool` (envs of the same task); None if the expert did not succeed."""
+    rendered with `pool` (envs of the same task); None if the expert did not succeed. With
+    `noise` (position, rotation stds), the env executes DART-perturbed commands, drawn from the
+    same seed, and the expert's clean ones are recorded."""
     obs = world.reset(init_state=init_state, seed=seed)
     index = -1 if init_state is None else int(init_state)
+    rng = np.random.default_rng(index if seed is None else seed)
+    disturb = any(noise)
     expert.reset()
     states, actions, subgoals, proprio, joints = [], [], [], [], []
     current = 0
@@ -158,7 +168,7 @@ def record_demo(
         subgoals.append(current)
         action, _ = expert.act()
         actions.append(action)
-        obs, info = world.step(action)
+        obs, info = world.step(perturbed(action, noise, rng) if disturb else action)
         current = info.subgoal_index
         if info.done:
             break
@@ -202,10 +212,12 @@ def write_task_demos(
     demos: list[Demo],
     camera_size: int,
     demos_per_task: int | None = None,
+    noise: tuple[float, float] = NO_NOISE,
 ) -> Path:
     """Writes one task's demos atomically: a temporary name, every dataset checksummed
     (fletcher32), the content digest, fsync, then the rename. `demos_per_task` (default: as
-    many as given) is the count asked for, which a rerun compares."""
+    many as given) is the count asked for and `noise` the DART noise they were recorded with,
+    which a rerun compares."""
     import h5py
 
     spec = get_task(suite, task_id)
@@ -224,6 +236,7 @@ def write_task_demos(
                     "task_id": task_id,
                     "camera_size": camera_size,
                     "demos_per_task": len(demos) if demos_per_task is None else demos_per_task,
+                    "demo_noise": list(noise),
                     "hiroc_version": __version__,
                 }
             )
@@ -438,20 +451,27 @@ def generate(
     task_ids: Iterable[int] | None = None,
     camera_size: int = 128,
     progress: Callable[[int], None] | None = None,
+    noise: tuple[float, float] = NO_NOISE,
 ) -> GenerateReport:
     """Expert demos for every task of `suite` (or `task_ids`), skipping tasks whose file is
     already complete and made with these settings; a damaged file is made again, and a file made
     with another camera_size or demos_per_task is refused (SettingsMismatch) before any work.
     Then the suite's action statistics. A task may end with fewer demos than asked (the report's
     "demos" and "attempts" say so; none: no file). `progress(k)` is told of k new demos. The
-    suite's folder is locked meanwhile (a second writer is refused)."""
+    suite's folder is locked meanwhile (a second writer is refused). `noise`: the DART noise
+    (position, rotation stds) of `record_demo`."""
     suite = normalize_suite(suite)
     if isinstance(demos_per_task, bool) or not isinstance(demos_per_task, (int, np.integer)):
         raise TypeError(f"demos_per_task must be an integer, got {demos_per_task!r}")
     if demos_per_task < 1:
         raise ValueError(f"--demos-per-task must be >= 1, got {demos_per_task}")
     ids = list(range(10)) if task_ids is None else [int(t) for t in task_ids]
-    settings = {"camera_size": int(camera_size), "demos_per_task": int(demos_per_task)}
+    noise = check_demo_noise(noise)
+    settings = {
+        "camera_size": int(camera_size),
+        "demos_per_task": int(demos_per_task),
+        "demo_noise": list(noise),
+    }
     start = time.perf_counter()
     with lock_folder(suite_folder(out_dir, suite)):  # also removes a killed run's temp files
         kept: dict[int, TaskDemos] = {}
@@ -465,8 +485,9 @@ def generate(
             except DatasetError as e:
                 damaged[task_id] = str(e)
                 continue
+            made = {"demo_noise": list(NO_NOISE), **done.settings}
             check_settings(
-                {k: done.settings[k] for k in settings if k in done.settings},
+                {k: made[k] for k in settings if k in made},
                 settings,
                 str(path),
                 "use another --out, or remove the file to make it with these settings",
@@ -481,7 +502,7 @@ def generate(
         for task_id in ids:
             if task_id not in kept:
                 report[task_id] = _generate_task(
-                    suite, task_id, demos_per_task, out_dir, camera_size, progress
+                    suite, task_id, demos_per_task, out_dir, camera_size, progress, noise
                 )
             report[task_id]["remade"] = damaged.get(task_id)
         if any(r["demos"] for r in report.values()):
@@ -496,6 +517,7 @@ def _generate_task(
     out_dir: str | os.PathLike,
     camera_size: int,
     progress: Callable[[int], None] | None,
+    noise: tuple[float, float],
 ) -> dict:
     t0 = time.perf_counter()
     world = TaskEnv(suite, task_id)
@@ -507,7 +529,7 @@ def _generate_task(
         if attempts >= GIVE_UP_AFTER and not demos:
             break
         seed = training_seed(suite, task_id, attempts, "demos")
-        demo = record_demo(world, expert, pool, seed=seed)
+        demo = record_demo(world, expert, pool, seed=seed, noise=noise)
         attempts += 1
         if demo is not None:
             demos.append(demo)
@@ -515,7 +537,7 @@ def _generate_task(
                 progress(1)
     path = task_path(out_dir, suite, task_id)
     if demos:  # a task the expert cannot solve gets no file (the report says so)
-        write_task_demos(path, suite, task_id, demos, camera_size, demos_per_task)
+        write_task_demos(path, suite, task_id, demos, camera_size, demos_per_task, noise)
     else:
         path.unlink(missing_ok=True)  # a damaged one
     return {

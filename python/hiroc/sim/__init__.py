@@ -21,15 +21,19 @@ from hiroc.sim.init_states import (
     write_init_states,
 )
 from hiroc.sim.task_env import (
+    NO_NOISE,
     EpisodeResult,
     Observation,
     ScriptedExpert,
     StepInfo,
     TaskEnv,
+    check_demo_noise,
+    perturbed,
     run_expert_episode,
 )
 
 __all__ = [
+    "NO_NOISE",
     "NUM_INIT_STATES",
     "EpisodeResult",
     "Observation",
@@ -38,10 +42,12 @@ __all__ = [
     "SuiteReport",
     "TaskReport",
     "TaskEnv",
+    "check_demo_noise",
     "evaluate_expert",
     "generate_init_states",
     "init_state",
     "load_init_states",
+    "perturbed",
     "run_expert_episode",
     "training_seed",
     "write_init_states",

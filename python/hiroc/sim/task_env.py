@@ -240,6 +240,28 @@ def _as_action(action: Any) -> np.ndarray:
     return arr
 
 
+NO_NOISE = (0.0, 0.0)  # demo_noise: none (demo files from before the setting were made so)
+
+
+def perturbed(action: np.ndarray, noise: tuple[float, float], rng: np.random.Generator):
+    """DART's executed command: `action` with Gaussian noise of std noise[0] on its translation
+    and noise[1] on its rotation commands, clipped to the action range (the gripper's kept)."""
+    out = np.array(action, np.float64)
+    out[:3] += rng.normal(0.0, noise[0], 3)
+    out[3:6] += rng.normal(0.0, noise[1], 3)
+    return np.clip(out, -1.0, 1.0)
+
+
+def check_demo_noise(noise) -> tuple[float, float]:
+    """`noise` as (position std, rotation std), or a ValueError naming what is wrong."""
+    values = tuple(noise) if isinstance(noise, (list, tuple)) else (noise,)
+    if len(values) != 2 or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < np.inf for v in values
+    ):
+        raise ValueError(f"demo_noise is two finite stds >= 0 (position, rotation), got {noise!r}")
+    return float(values[0]), float(values[1])
+
+
 class ScriptedExpert:
     """The scripted expert of `world`'s task: motion primitives over the subgoal plan, grasps
     picked by NLopt IK. `action_noise` is the std of Gaussian noise on the 6 motion dims, drawn
