@@ -105,8 +105,9 @@ def test_a_run_folder_keeps_its_settings(micro_run, tmp_path, capsys):
     for overrides, error in (([], "planner_dagger_rounds: 0 there, 1 now"), (unrefined, None)):
         before = tmp_path / f"before{len(overrides)}"
         settings = Run(before, "spatial", str(edited), None, overrides).settings
-        for key in ("rounds", "episodes", "steps"):
-            del settings["config"]["run"][f"planner_dagger_{key}"]
+        for key in ("planner_dagger_rounds", "planner_dagger_episodes", "planner_dagger_steps",
+                    "demo_noise"):  # fmt: skip
+            del settings["config"]["run"][key]
         atomic_write_json(before / "run.json", {**settings, "stages": {}})
         if error:
             with pytest.raises(SettingsMismatch, match=error):
@@ -114,6 +115,7 @@ def test_a_run_folder_keeps_its_settings(micro_run, tmp_path, capsys):
         else:
             run = Run(before, "spatial", str(edited), None, overrides)
             assert run.state["config"]["run"]["planner_dagger_rounds"] == 0
+            assert run.state["config"]["run"]["demo_noise"] == [0.0, 0.0]  # demos without noise
 
 
 def test_eval_commands(micro_run, capsys):

@@ -51,6 +51,7 @@ ADDED = {
     "run.planner_dagger_rounds": 0,
     "run.planner_dagger_episodes": 64,
     "run.planner_dagger_steps": 300,
+    "run.demo_noise": list(NO_NOISE),
     "executor.action_normalization": "bounds_q99",
 }
 
