@@ -117,9 +117,12 @@ def test_dart_noise_disturbs_the_executed_commands_and_records_the_clean_ones():
     pool = EnvPool("object", [1] * 2, camera_size=SIZE, autoreset="disabled")
     noise, seed = (0.15, 0.05), 7
 
-    def demo(noise):  # on a fresh world (a used one keeps its last weld's poses in the state)
-        world = _Executed(TaskEnv("object", 1))
-        return record_demo(world, ScriptedExpert(world.world), pool, seed=seed, noise=noise), world
+    world = _Executed(TaskEnv("object", 1))
+    expert = ScriptedExpert(world.world)
+
+    def demo(noise):  # the commands the world executed for this demo alone
+        world.commands = []
+        return record_demo(world, expert, pool, seed=seed, noise=noise), world
 
     noisy, world = demo(noise)
     assert noisy is not None and len(world.commands) == noisy.num_samples

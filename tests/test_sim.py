@@ -185,6 +185,17 @@ def test_same_init_state_and_actions_give_a_bit_identical_trajectory():
     assert not np.array_equal(first[0], first[-1])
 
 
+def test_a_reset_state_does_not_depend_on_the_episode_before():
+    """A seeded reset gives the same full state on a fresh world and on one whose expert has just
+    grasped and let go (the weld's saved poses are part of the state)."""
+    fresh, used = TaskEnv("object", 1), TaskEnv("object", 1)
+    result = run_expert_episode(used, ScriptedExpert(used), 0)
+    assert result.success  # the expert grasped the object and let it go
+    fresh.reset(seed=7)
+    used.reset(seed=7)
+    assert np.array_equal(fresh.get_state(), used.get_state())
+
+
 def test_get_set_state_round_trip_continues_identically():
     world = TaskEnv("long", 0)
     world.reset(init_state=1)

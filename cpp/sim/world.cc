@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <iterator>
 #include <mutex>
 #include <stdexcept>
 
@@ -499,6 +500,9 @@ Isometry3d World::FingerFrame(const Isometry3d& link7_pose, double q) const {
 
 void World::ClearHistory() {
   Release();
+  // the last weld's poses are part of the state: a reset would otherwise carry them over
+  std::fill(std::begin(grasp_attach_poses_), std::end(grasp_attach_poses_), 0.0);
+  std::fill(std::begin(weld_fingers_), std::end(weld_fingers_), 0.0);
   step_count_ = 0;
   std::fill(rest_count_.begin(), rest_count_.end(), 0);
 }
