@@ -176,7 +176,7 @@ def _cmd_data_generate(args: argparse.Namespace) -> int:
     ids = [args.task] if args.task is not None else list(range(10))
     with _progress(args.demos_per_task * len(ids), "demo") as advance:
         report = generate(
-            suite, args.demos_per_task, args.out, ids, args.size, advance, tuple(args.noise)
+            suite, args.demos_per_task, args.out, ids, args.size, advance, noise=tuple(args.noise)
         )
     short = [i for i, t in report.tasks.items() if t["demos"] < args.demos_per_task]
     for task_id, t in report.tasks.items():
