@@ -43,6 +43,11 @@ constexpr int kBlockedSteps = 4;
 constexpr int kGraspRetries = 2;  // approaches again after a lift that holds nothing
 // how clear of everything but its container an object set into a region must come down (m)
 constexpr double kPlaceClearance = 0.004;
+// the turn command's cap on each axis, the turn's axis kept (action units; OSC_POSE turns the goal
+// 0.5 rad a unit). Commanded at up to 1.0, a big turn (back off a drawer's handle, round a bottle)
+// took a few steps far beyond the q99 of a suite's other turns, and the bounds_q99 normalization
+// of the policy's targets clipped 17-29% of goal 2, 3 and 9's turning away (capped at 0.5: 1%).
+constexpr double kMaxTurn = 0.5;
 
 Matrix3d Frame(const Vector3d& x, const Vector3d& z) {
   Matrix3d r;
@@ -851,9 +856,12 @@ bool ScriptedExpert::Act(double action[7], int* subgoal) {
     std::normal_distribution<double> gauss(0, config_.action_noise);
     for (double& n : noise) n = gauss(rng_);
   }
+  Vector3d turn = rotvec / 0.5;
+  const double peak = turn.cwiseAbs().maxCoeff();
+  if (peak > kMaxTurn) turn *= kMaxTurn / peak;
   for (int i = 0; i < 3; ++i) {
     action[i] = std::clamp(dp[i] / 0.05 + noise[i], -wp.speed, wp.speed);
-    action[i + 3] = std::clamp(rotvec[i] / 0.5 + noise[i + 3], -1.0, 1.0);
+    action[i + 3] = std::clamp(turn[i] + noise[i + 3], -1.0, 1.0);
   }
   action[6] = wp.gripper;
   *subgoal = subgoal_;

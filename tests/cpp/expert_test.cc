@@ -67,6 +67,10 @@ TEST_P(SolvesTask, FromThreeSampledInitStates) {
                             << " of " << num_subgoals << ", expert at "
                             << (ep.labels.empty() ? -1 : ep.labels.back());
     EXPECT_LE(ep.steps, env.spec().max_steps);
+    // turns are commanded at most 0.5 on each axis (kMaxTurn): the big ones spread over more steps
+    for (const std::vector<double>& a : ep.actions) {
+      for (int i = 3; i < 6; ++i) EXPECT_LE(std::abs(a[i]), 0.5 + 1e-12) << "turn " << a[i];
+    }
     solved += ep.success;
     for (size_t i = 0; i < ep.labels.size(); ++i) {
       EXPECT_GE(ep.labels[i], 0);
