@@ -46,7 +46,7 @@ constexpr double kPlaceClearance = 0.004;
 // the turn command's cap on each axis, the turn's axis kept (action units; OSC_POSE turns the goal
 // 0.5 rad a unit). Commanded at up to 1.0, a big turn (back off a drawer's handle, round a bottle)
 // took a few steps far beyond the q99 of a suite's other turns, and the bounds_q99 normalization
-// of the policy's targets clipped 17-29% of goal 2, 3 and 9's turning away (capped at 0.5: 1%).
+// of the policy's targets cut 16-22% of goal 2, 3 and 9's commanded turning (capped: 0-7%).
 constexpr double kMaxTurn = 0.5;
 
 Matrix3d Frame(const Vector3d& x, const Vector3d& z) {
