@@ -414,3 +414,26 @@ def test_executor_dataset_chunks_and_masks(dataset):
         subgoal[len(subgoal)]
     with pytest.raises(IndexError, match="out of range"):
         subgoal.batch([0, -1])
+
+
+def test_a_text_shift_takes_the_text_of_another_step_of_the_same_demo(dataset):
+    out, _ = dataset
+    subgoal = ExecutorDataset([task_path(out, "object", 1)], "subgoal")
+    demos = subgoal.tasks[0].demos
+    plan = subgoal.tasks[0].subgoals
+    boundary = int(np.nonzero(np.diff(demos[0].subgoal_index))[0][0]) + 1
+    second = demos[0].num_samples  # the second demo's first sample
+    idx = [boundary, boundary - 1, boundary, 0, second]
+    b = subgoal.batch(idx, text_shift=[-1, 1, 0, -5, -1])
+    # the step before the boundary has the first subgoal, the one after it the second; a shift
+    # is clipped to its own demo, never reaching into the demo before it
+    assert [subgoal.texts[i] for i in b["text_index"]] == [
+        plan[0],
+        plan[1],
+        plan[1],
+        plan[0],
+        plan[0],
+    ]
+    # the frames and actions stay the sample's own
+    plain = subgoal.batch(idx)
+    assert all(np.array_equal(b[k], plain[k]) for k in ("agentview", "actions", "mask"))

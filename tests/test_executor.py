@@ -119,6 +119,30 @@ def test_augmentation_is_drawn_from_the_callers_generator():
         Augment(shift=0.6)
 
 
+def test_subgoal_jitter_shifts_each_samples_text_by_at_most_its_reach(data, tok, monkeypatch):
+    from hiroc.train.executor_sft import BatchMaker
+
+    ds, atok = data
+    asked = []
+    real = ds.batch
+    monkeypatch.setattr(
+        ds, "batch", lambda idx, text_shift=None: asked.append(text_shift) or real(idx, text_shift)
+    )
+    model = ExecutorModel(ExecutorConfig(d_model=32, n_layers=1), tok.vocab_size)
+
+    def batch(jitter: int, seed: int) -> dict:
+        cfg = ExecutorSftConfig(batch_size=64, augment=Augment(subgoal_jitter=jitter))
+        return BatchMaker(ds, model, tok, atok, cfg)(np.random.default_rng(seed))
+
+    a, b = batch(8, 1), batch(8, 1)
+    assert all(torch.equal(a[k], b[k]) for k in a)  # drawn from the caller's generator
+    assert asked[0].min() >= -8 and asked[0].max() <= 8 and np.abs(asked[0]).max() > 0
+    batch(0, 1)
+    assert asked[-1] is None  # no jitter: each sample's own step
+    with pytest.raises(ValueError, match="subgoal_jitter"):
+        Augment(subgoal_jitter=-1)
+
+
 def test_shifts_are_replicate_padding_then_a_crop(rng):
     # the reference written from the definition (DrQ): pad each frame by its edge pixels, then
     # crop the window the shift names
