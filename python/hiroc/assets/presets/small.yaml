@@ -1,5 +1,5 @@
 # small: the CPU experiments. On a 2-core CPU, all 10 tasks of a suite with 50 demos per task:
-# planner SFT and its refinement a few minutes each, executor SFT 12-16 minutes (Goal, Long).
+# planner SFT and its refinement a few minutes each, executor SFT 21-26 minutes.
 planner:
   model: {d_model: 64, n_layers: 2, n_heads: 4}
   steps: 1500
@@ -7,9 +7,10 @@ planner:
   lr: 1.0e-3
 executor:
   model: {d_model: 128, n_layers: 3, n_heads: 4, channels: 64, keypoints: 32, patch_grid: 4}
-  # twice as many (33-35 min on 2 cores, inside the hour) lifted Spatial's system at its one
-  # seed and Goal's at one seed of two (docs/results/sft_curve_*_small.md): not yet a ranking
-  steps: 3000
+  # 6000 against 3000 (docs/results/sft_curve_*): the system gained on Spatial at all three
+  # pairs (two seeds of DART demos: 77.1% -> 85.0%) and on Goal at two of four, and lost
+  # significantly at none; results pages before 2026-12-25 16:15 UTC trained 3000
+  steps: 6000
   batch_size: 64
   lr: 1.0e-3
   warmup: 100
